@@ -1,0 +1,75 @@
+"""The cost-signal contract and checks of inputs shared by every algorithm.
+
+Every environment used with sb3-cdcem returns the gymnasium 5-tuple and stores the
+per-step constraint cost in ``info["cost"]`` (a float, ``0.0`` when safe).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+COST_KEY = "cost"
+
+_MISSING_COST_FIX = (
+    "Every sb3-cdcem algorithm needs the constraint cost of each step in info['cost']. "
+    "Wrap your environment: use sb3_cdcem.envs.wrappers.SafetyGymnasiumAdapter for a "
+    "Safety-Gymnasium-style env whose step returns (obs, reward, cost, terminated, truncated, info), "
+    "or sb3_cdcem.envs.wrappers.CostFunctionWrapper(env, cost_fn) to compute a cost from "
+    "(obs, action, next_obs, info)."
+)
+
+
+def costs_from_infos(infos: Sequence[dict[str, Any]]) -> np.ndarray:
+    """Read the per-step costs of a VecEnv step.
+
+    :param infos: the ``infos`` list returned by ``VecEnv.step`` (one dict per env)
+    :return: float32 array of shape ``(n_envs,)``
+    :raises ValueError: when an info dict has no ``"cost"`` key or the cost is not finite
+    """
+    costs = np.empty(len(infos), dtype=np.float32)
+    for i, info in enumerate(infos):
+        if COST_KEY not in info:
+            raise ValueError(f"The environment gave no info['cost'] (env index {i}, info keys: {sorted(info)}). "
+                             + _MISSING_COST_FIX)
+        costs[i] = float(info[COST_KEY])
+    if not np.all(np.isfinite(costs)):
+        raise ValueError(f"info['cost'] must be a finite float, got {costs.tolist()}.")
+    return costs
+
+
+def check_box_action_space(action_space: spaces.Space, algo: str) -> None:
+    """Raise a clear error unless the action space is a bounded continuous ``Box``.
+
+    :param action_space: the environment's action space
+    :param algo: the algorithm's name, used in the message
+    """
+    if isinstance(action_space, (spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)):
+        raise ValueError(
+            f"{algo} plans over continuous actions and does not support the action space {action_space}. "
+            "Use an environment with a gymnasium.spaces.Box action space (for discrete actions, use a "
+            "model-free algorithm from stable-baselines3)."
+        )
+    if not isinstance(action_space, spaces.Box):
+        raise ValueError(f"{algo} needs a gymnasium.spaces.Box action space, got {action_space}.")
+    if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+        raise ValueError(
+            f"{algo} needs a bounded Box action space, got low={action_space.low}, high={action_space.high}. "
+            "Rescale the actions into finite bounds, e.g. with gymnasium.wrappers.RescaleAction or ClipAction."
+        )
+
+
+def check_finite_observation(obs: np.ndarray, where: str) -> None:
+    """Raise a ``ValueError`` when an observation holds NaN or inf.
+
+    :param obs: observation array (any shape)
+    :param where: description of where it came from, used in the message
+    """
+    if not np.all(np.isfinite(obs)):
+        raise ValueError(
+            f"Non-finite observation (NaN or inf) from {where}. Check the environment, or wrap it with "
+            "stable_baselines3.common.vec_env.VecCheckNan to find the step that produces it."
+        )
