@@ -1,0 +1,450 @@
+"""PETS-style probabilistic ensemble of Gaussian MLPs that predicts state deltas.
+
+Every member ``e`` maps a z-scored ``(obs, action)`` to the mean and log-variance of the
+z-scored state delta ``next_obs - obs``. Members are computed together with batched matrix
+products (weights ``E x in x out``), so there is no Python loop over members.
+
+Units: training (:meth:`ProbabilisticEnsemble.loss`, validation MSE) works on z-scored deltas;
+:meth:`ProbabilisticEnsemble.forward` and :meth:`ProbabilisticEnsemble.step` return original units.
+The log-variance bounds ``min_logvar`` / ``max_logvar`` apply in the z-scored units.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch as th
+from torch import nn
+
+PROPAGATIONS = ("ts1", "tsinf", "expectation")
+
+
+def _rand_device(generator: th.Generator | None, device: th.device) -> th.device:
+    """:return: the device random numbers are drawn on (the generator's, else ``device``)"""
+    return generator.device if generator is not None else device
+
+
+class Normalizer(nn.Module):
+    """Z-scores data with the mean and standard deviation of a data set (kept as buffers).
+
+    :param size: feature dimension ``D``
+    :param eps: standard deviations below ``eps`` are replaced by 1 (constant features)
+    :param device: PyTorch device
+    """
+
+    mean: th.Tensor
+    std: th.Tensor
+
+    def __init__(self, size: int, eps: float = 1e-6, device: th.device | str = "cpu") -> None:
+        super().__init__()
+        self.eps = eps
+        self.register_buffer("mean", th.zeros(size, device=device))
+        self.register_buffer("std", th.ones(size, device=device))
+
+    def update(self, data: th.Tensor) -> None:
+        """Set the statistics from a data set.
+
+        :param data: ``N x D`` data (``N >= 1``)
+        """
+        if data.ndim != 2 or data.shape[1] != self.mean.shape[0] or data.shape[0] == 0:
+            raise ValueError(f"Normalizer.update needs N x {self.mean.shape[0]} data with N >= 1, got {data.shape}.")
+        data = data.detach().to(self.mean)
+        std = data.std(dim=0, unbiased=False)
+        self.mean.copy_(data.mean(dim=0))
+        self.std.copy_(th.where(std < self.eps, th.ones_like(std), std))
+
+    def normalize(self, x: th.Tensor) -> th.Tensor:
+        """:param x: ``... x D`` data :return: ``(x - mean) / std``, ``... x D``"""
+        return (x - self.mean) / self.std
+
+    def denormalize(self, x: th.Tensor) -> th.Tensor:
+        """:param x: ``... x D`` z-scores :return: ``x * std + mean``, ``... x D``"""
+        return x * self.std + self.mean
+
+
+class EnsembleLinear(nn.Module):
+    """``E`` independent affine layers applied by one batched matrix product.
+
+    :param ensemble_size: number of members ``E``
+    :param in_features: input size ``I``
+    :param out_features: output size ``U``
+    :param device: PyTorch device
+    """
+
+    def __init__(
+        self, ensemble_size: int, in_features: int, out_features: int, device: th.device | str = "cpu"
+    ) -> None:
+        super().__init__()
+        self.ensemble_size, self.in_features, self.out_features = ensemble_size, in_features, out_features
+        self.weight = nn.Parameter(th.empty(ensemble_size, in_features, out_features, device=device))
+        self.bias = nn.Parameter(th.zeros(ensemble_size, 1, out_features, device=device))
+        # Truncated normal with std 1 / (2 sqrt(I)), as PETS initialises its layers.
+        nn.init.trunc_normal_(self.weight, std=1.0 / (2.0 * math.sqrt(in_features)))
+
+    def forward(self, x: th.Tensor, members: th.Tensor | None = None) -> th.Tensor:
+        """Apply member ``k``'s layer to ``x[k]``.
+
+        :param x: inputs ``K x B x I``
+        :param members: ``K`` member indices (LongTensor); ``None`` means all ``E`` members (``K = E``)
+        :return: outputs ``K x B x U``
+        """
+        if members is None:
+            return th.baddbmm(self.bias, x, self.weight)
+        return th.baddbmm(self.bias[members], x, self.weight[members])
+
+    def extra_repr(self) -> str:
+        return f"ensemble_size={self.ensemble_size}, in_features={self.in_features}, out_features={self.out_features}"
+
+
+class ProbabilisticEnsemble(nn.Module):
+    """Ensemble of Gaussian MLPs over state deltas (PETS, Chua et al. 2018).
+
+    :param obs_dim: observation size ``O``
+    :param action_dim: action size ``A``
+    :param ensemble_size: number of members ``E``
+    :param n_elites: members with the best validation MSE used for prediction (``elite_idx``)
+    :param hidden_sizes: hidden layer sizes
+    :param activation: activation module class
+    :param min_logvar: initial lower bound of the (z-scored) log-variance
+    :param max_logvar: initial upper bound of the (z-scored) log-variance
+    :param learn_logvar_bounds: learn the bounds (they get the 0.01 penalty of the loss)
+    :param device: PyTorch device
+    """
+
+    elite_idx: th.Tensor
+    member_val_mse: th.Tensor
+
+    def __init__(
+        self,
+        obs_dim: int,
+        action_dim: int,
+        ensemble_size: int = 7,
+        n_elites: int = 5,
+        hidden_sizes: tuple[int, ...] = (64, 64, 64),
+        activation: type[nn.Module] = nn.ReLU,
+        min_logvar: float = -10.0,
+        max_logvar: float = 0.5,
+        learn_logvar_bounds: bool = True,
+        device: th.device | str = "cpu",
+    ) -> None:
+        super().__init__()
+        if obs_dim < 1 or action_dim < 1:
+            raise ValueError(f"obs_dim and action_dim must be >= 1, got {obs_dim}, {action_dim}.")
+        if not 1 <= n_elites <= ensemble_size:
+            raise ValueError(
+                f"Need 1 <= n_elites <= ensemble_size, got n_elites={n_elites}, ensemble_size={ensemble_size}."
+            )
+        if min_logvar >= max_logvar:
+            raise ValueError(f"min_logvar must be below max_logvar, got {min_logvar} >= {max_logvar}.")
+        self.obs_dim, self.action_dim = obs_dim, action_dim
+        self.ensemble_size, self.n_elites = ensemble_size, n_elites
+        sizes = [obs_dim + action_dim, *hidden_sizes]
+        self.hidden = nn.ModuleList(
+            [EnsembleLinear(ensemble_size, i, o, device=device) for i, o in zip(sizes[:-1], sizes[1:])]
+        )
+        self.activation = activation()
+        self.output = EnsembleLinear(ensemble_size, sizes[-1], 2 * obs_dim, device=device)
+        bounds_min = th.full((obs_dim,), float(min_logvar), device=device)
+        bounds_max = th.full((obs_dim,), float(max_logvar), device=device)
+        if learn_logvar_bounds:
+            self.min_logvar = nn.Parameter(bounds_min)
+            self.max_logvar = nn.Parameter(bounds_max)
+        else:
+            self.register_buffer("min_logvar", bounds_min)
+            self.register_buffer("max_logvar", bounds_max)
+        self.input_normalizer = Normalizer(obs_dim + action_dim, device=device)
+        self.target_normalizer = Normalizer(obs_dim, device=device)
+        self.register_buffer("elite_idx", th.arange(n_elites, device=device))
+        self.register_buffer("member_val_mse", th.full((ensemble_size,), float("inf"), device=device))
+
+    @property
+    def device(self) -> th.device:
+        """:return: the device of the parameters"""
+        return self.output.weight.device
+
+    # ------------------------------------------------------------------ core network
+    def _forward_normalized(
+        self, x: th.Tensor, members: th.Tensor | None = None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Run members on z-scored inputs.
+
+        :param x: z-scored inputs ``K x B x (O + A)``
+        :param members: ``K`` member indices, or ``None`` for all (``K = E``)
+        :return: z-scored delta mean and bounded log-variance, each ``K x B x O``
+        """
+        for layer in self.hidden:
+            x = self.activation(layer(x, members))
+        out = self.output(x, members)
+        mean, raw_logvar = out[..., : self.obs_dim], out[..., self.obs_dim :]
+        # Soft bounds by softplus (PETS): smooth, differentiable, inside [min_logvar, max_logvar].
+        logvar = self.max_logvar - nn.functional.softplus(self.max_logvar - raw_logvar)
+        logvar = self.min_logvar + nn.functional.softplus(logvar - self.min_logvar)
+        return mean, logvar
+
+    def _inputs(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
+        """:return: z-scored ``[obs, action]``, ``... x (O + A)``"""
+        return self.input_normalizer.normalize(th.cat([obs, action], dim=-1))
+
+    def _to_original(self, mean: th.Tensor, logvar: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """Map z-scored delta mean / log-variance (``... x O``) to original units."""
+        return self.target_normalizer.denormalize(mean), logvar + 2.0 * th.log(self.target_normalizer.std)
+
+    def forward(self, obs: th.Tensor, action: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """Predict the delta distribution of every member.
+
+        :param obs: observations ``E x B x O`` (or ``B x O``, shared by all members)
+        :param action: actions ``E x B x A`` (or ``B x A``)
+        :return: delta mean and log-variance in original units, each ``E x B x O``
+        """
+        x = self._inputs(obs, action)
+        if x.ndim == 2:
+            x = x.unsqueeze(0).expand(self.ensemble_size, -1, -1)
+        if x.ndim != 3 or x.shape[0] != self.ensemble_size:
+            raise ValueError(
+                f"forward needs E x B x (O + A) inputs with E={self.ensemble_size} (or B x ...), got {tuple(x.shape)}."
+            )
+        return self._to_original(*self._forward_normalized(x))
+
+    # ------------------------------------------------------------------ training
+    def _loss_normalized(self, x: th.Tensor, target: th.Tensor) -> th.Tensor:
+        """Gaussian NLL on z-scored data plus the log-variance bound penalty.
+
+        :param x: z-scored inputs ``E x B x (O + A)``
+        :param target: z-scored deltas ``E x B x O``
+        :return: scalar loss (NLL averaged over batch and dims, summed over members)
+        """
+        mean, logvar = self._forward_normalized(x)
+        nll = ((mean - target) ** 2 * th.exp(-logvar) + logvar).mean(dim=(1, 2)).sum()
+        return nll + 0.01 * (self.max_logvar.sum() - self.min_logvar.sum())
+
+    def loss(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
+        """PETS training loss: ``sum_e mean((mu - y)^2 exp(-logvar) + logvar) + 0.01 (sum max_lv - sum min_lv)``.
+
+        Computed on z-scored deltas ``y`` with the current normaliser statistics.
+
+        :param obs: observations ``E x B x O``
+        :param action: actions ``E x B x A``
+        :param next_obs: next observations ``E x B x O``
+        :return: scalar loss
+        """
+        target = self.target_normalizer.normalize(next_obs - obs)
+        return self._loss_normalized(self._inputs(obs, action), target)
+
+    def fit(
+        self,
+        obs: np.ndarray | th.Tensor,
+        action: np.ndarray | th.Tensor,
+        next_obs: np.ndarray | th.Tensor,
+        epochs: int,
+        batch_size: int,
+        optimizer: th.optim.Optimizer,
+        holdout_ratio: float = 0.1,
+        generator: th.Generator | None = None,
+        max_epochs_since_update: int | None = None,
+        improvement_threshold: float = 0.01,
+    ) -> dict[str, float]:
+        """Fit the ensemble on a data set of transitions and choose the elites.
+
+        Holds out ``holdout_ratio`` of the data, sets the normaliser statistics from the rest,
+        gives each member its own bootstrap resample, and trains on mini-batches (all members per
+        step). After each epoch the z-scored validation MSE of each member is measured; a member's
+        weights are kept from its best epoch (better by more than ``improvement_threshold``,
+        relative, than its best so far, starting from the weights before this call), and training
+        stops early after ``max_epochs_since_update`` epochs without any member improving. The
+        ``n_elites`` members with the lowest validation MSE become ``elite_idx``; all members' MSEs
+        are stored in ``member_val_mse``.
+
+        :param obs: observations ``N x O``
+        :param action: actions ``N x A``
+        :param next_obs: next observations ``N x O``
+        :param epochs: maximum number of passes over the training data
+        :param batch_size: mini-batch size (per member)
+        :param optimizer: optimizer over this module's parameters
+        :param holdout_ratio: fraction of the data held out for validation (0: validate on the training data)
+        :param generator: random generator for the split, bootstrap and shuffling
+        :param max_epochs_since_update: early-stopping patience in epochs (``None``: train all ``epochs``)
+        :param improvement_threshold: relative decrease of a member's validation MSE that counts as better
+        :return: ``train_loss`` (mean loss of the last epoch), ``val_mse`` (mean z-scored validation MSE of
+            the elites) and ``epochs`` (epochs run)
+        """
+        device, dtype = self.device, self.output.weight.dtype
+        obs_t, act_t, next_t = (th.as_tensor(v, dtype=dtype, device=device) for v in (obs, action, next_obs))
+        n = obs_t.shape[0]
+        if obs_t.shape != (n, self.obs_dim) or next_t.shape != (n, self.obs_dim) or act_t.shape != (n, self.action_dim):
+            raise ValueError(
+                f"fit needs obs N x {self.obs_dim}, action N x {self.action_dim}, next_obs N x {self.obs_dim}; got "
+                f"{tuple(obs_t.shape)}, {tuple(act_t.shape)}, {tuple(next_t.shape)}."
+            )
+        if epochs < 1 or batch_size < 1:
+            raise ValueError(f"epochs and batch_size must be >= 1, got {epochs}, {batch_size}.")
+        if not 0.0 <= holdout_ratio < 1.0:
+            raise ValueError(f"holdout_ratio must be in [0, 1), got {holdout_ratio}.")
+        if n < 2:
+            raise ValueError(f"fit needs at least 2 transitions, got {n}. Collect more data first.")
+        n_val = min(max(int(round(n * holdout_ratio)), 1 if holdout_ratio > 0 else 0), n - 1)
+        rdev = _rand_device(generator, device)
+        perm = th.randperm(n, generator=generator, device=rdev).to(device)
+        train_idx, val_idx = perm[n_val:], perm[:n_val]
+        inputs, deltas = th.cat([obs_t, act_t], dim=-1), next_t - obs_t
+        self.input_normalizer.update(inputs[train_idx])
+        self.target_normalizer.update(deltas[train_idx])
+        with th.no_grad():
+            x_all, y_all = self.input_normalizer.normalize(inputs), self.target_normalizer.normalize(deltas)
+        x_train, y_train = x_all[train_idx], y_all[train_idx]
+        x_val, y_val = (x_all[val_idx], y_all[val_idx]) if n_val > 0 else (x_train, y_train)
+        n_train, ens = x_train.shape[0], self.ensemble_size
+        bootstrap = th.randint(n_train, (ens, n_train), generator=generator, device=rdev).to(device)
+
+        member_params = [p for p in self.parameters() if p.ndim == 3 and p.shape[0] == ens]
+        best_params = [p.detach().clone() for p in member_params]
+        with th.no_grad():  # the current weights are the baseline: training must beat them to replace them
+            best_mse = self._member_mse(x_val, y_val)
+        epochs_since_update, train_loss, epochs_run = 0, float("nan"), 0
+        self.train()
+        for _ in range(epochs):
+            order = th.argsort(th.rand(ens, n_train, generator=generator, device=rdev), dim=1).to(device)
+            shuffled = th.gather(bootstrap, 1, order)
+            total, n_batches = th.zeros((), device=device), 0
+            for start in range(0, n_train, batch_size):
+                batch = shuffled[:, start : start + batch_size]  # E x b
+                loss = self._loss_normalized(x_train[batch], y_train[batch])
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+                total, n_batches = total + loss.detach(), n_batches + 1
+            train_loss, epochs_run = float(total / n_batches), epochs_run + 1
+            with th.no_grad():
+                mse = self._member_mse(x_val, y_val)
+                improved = (best_mse - mse) > improvement_threshold * best_mse  # False for a NaN mse
+                improved |= ~th.isfinite(best_mse) & th.isfinite(mse)
+                for best, param in zip(best_params, member_params):
+                    best.copy_(th.where(improved.view(-1, *([1] * (param.ndim - 1))), param, best))
+                best_mse = th.where(improved, mse, best_mse)
+            epochs_since_update = 0 if bool(improved.any()) else epochs_since_update + 1
+            if max_epochs_since_update is not None and epochs_since_update >= max_epochs_since_update:
+                break
+        with th.no_grad():
+            for best, param in zip(best_params, member_params):
+                param.copy_(best)
+            self.member_val_mse.copy_(best_mse)
+            self.elite_idx.copy_(th.sort(th.argsort(best_mse)[: self.n_elites]).values)
+        self.eval()
+        return {
+            "train_loss": train_loss,
+            "val_mse": float(best_mse[self.elite_idx].mean()),
+            "epochs": float(epochs_run),
+        }
+
+    def _member_mse(self, x: th.Tensor, target: th.Tensor, chunk: int = 65536) -> th.Tensor:
+        """Z-scored MSE of every member's mean on a shared data set.
+
+        :param x: z-scored inputs ``N x (O + A)``
+        :param target: z-scored deltas ``N x O``
+        :param chunk: rows evaluated at once
+        :return: per-member MSE ``E``
+        """
+        sq = th.zeros(self.ensemble_size, device=x.device)
+        for start in range(0, x.shape[0], chunk):
+            xb = x[start : start + chunk].unsqueeze(0).expand(self.ensemble_size, -1, -1)
+            mean, _ = self._forward_normalized(xb)
+            sq = sq + ((mean - target[start : start + chunk]) ** 2).sum(dim=(1, 2))
+        return sq / (x.shape[0] * self.obs_dim)
+
+    # ------------------------------------------------------------------ propagation
+    def _forward_grouped(
+        self, x: th.Tensor, group: th.Tensor, members: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Run row ``m`` of ``x`` through member ``members[group[m]]`` with one batched pass.
+
+        Rows are sorted by group and scattered into a zero-padded ``G x C x D`` block (``C`` the
+        largest group), run together, and gathered back in the original order.
+
+        :param x: z-scored inputs ``M x D``
+        :param group: group of each row, ``M`` (LongTensor, values in ``[0, G)``)
+        :param members: member index of each group, ``G``
+        :return: z-scored delta mean and log-variance, each ``M x O``
+        """
+        n_groups, m = members.shape[0], x.shape[0]
+        counts = th.bincount(group, minlength=n_groups)
+        order = th.argsort(group, stable=True)
+        sorted_group = group[order]
+        rank = th.arange(m, device=x.device) - (th.cumsum(counts, 0) - counts)[sorted_group]
+        padded = x.new_zeros(n_groups, int(counts.max()), x.shape[1]).index_put((sorted_group, rank), x[order])
+        mean, logvar = self._forward_normalized(padded, members)
+        inverse = th.empty_like(order)
+        inverse[order] = th.arange(m, device=x.device)
+        return mean[sorted_group, rank][inverse], logvar[sorted_group, rank][inverse]
+
+    def step(
+        self,
+        obs: th.Tensor,
+        action: th.Tensor,
+        propagation: str = "ts1",
+        member_idx: th.Tensor | None = None,
+        generator: th.Generator | None = None,
+        deterministic: bool = False,
+    ) -> th.Tensor:
+        """Propagate ``M`` particles one step with the elite members (differentiable in obs and action).
+
+        - ``"tsinf"``: particle ``m`` always uses elite ``member_idx[m]`` (an index into ``elite_idx``,
+          in ``[0, n_elites)``). With ``member_idx=None`` the particles must be laid out member-major in
+          equal contiguous blocks (``M`` divisible by ``n_elites``: particle ``m`` uses elite
+          ``m // (M / n_elites)``), the fastest layout (a reshape, no gather).
+        - ``"ts1"``: each particle gets a random elite at every call. When ``M`` is divisible by
+          ``n_elites``, a random permutation deals the particles into equal groups; otherwise each
+          particle draws an elite uniformly.
+        - ``"expectation"``: the mean over elites of the predicted means, with the mean of their variances.
+
+        The next state is ``obs + mean + std * eps`` (``eps ~ N(0, I)``), or ``obs + mean`` when deterministic.
+
+        :param obs: observations ``M x O``
+        :param action: actions ``M x A``
+        :param propagation: ``"ts1"``, ``"tsinf"`` or ``"expectation"``
+        :param member_idx: for ``"tsinf"``, the elite of each particle, LongTensor ``M`` (optional)
+        :param generator: random generator (on the module's device, or CPU) for members and noise
+        :param deterministic: return the mean prediction without noise
+        :return: next observations ``M x O``
+        """
+        if obs.ndim != 2 or action.ndim != 2 or obs.shape[0] != action.shape[0]:
+            raise ValueError(f"step needs obs M x O and action M x A, got {tuple(obs.shape)}, {tuple(action.shape)}.")
+        m, n_el = obs.shape[0], self.n_elites
+        x = self._inputs(obs, action)
+        elites = self.elite_idx
+        rdev = _rand_device(generator, obs.device)
+        if propagation == "tsinf":
+            if member_idx is None:
+                if m % n_el != 0:
+                    raise ValueError(
+                        f"tsinf with member_idx=None needs the particle count ({m}) divisible by n_elites ({n_el}); "
+                        "pass member_idx (the elite of each particle) or use a multiple of n_elites particles."
+                    )
+                mean, logvar = self._forward_normalized(x.view(n_el, m // n_el, -1), elites)
+                mean, logvar = mean.reshape(m, -1), logvar.reshape(m, -1)
+            else:
+                if member_idx.shape != (m,) or member_idx.dtype != th.long:
+                    raise ValueError(
+                        f"member_idx must be a LongTensor of shape ({m},), got {member_idx.dtype} "
+                        f"{tuple(member_idx.shape)}."
+                    )
+                mean, logvar = self._forward_grouped(x, member_idx.to(x.device), elites)
+        elif propagation == "ts1":
+            if m % n_el == 0:
+                perm = th.randperm(m, generator=generator, device=rdev).to(x.device)
+                mean_p, logvar_p = self._forward_normalized(x[perm].view(n_el, m // n_el, -1), elites)
+                inverse = th.empty_like(perm)
+                inverse[perm] = th.arange(m, device=x.device)
+                mean, logvar = mean_p.reshape(m, -1)[inverse], logvar_p.reshape(m, -1)[inverse]
+            else:
+                group = th.randint(n_el, (m,), generator=generator, device=rdev).to(x.device)
+                mean, logvar = self._forward_grouped(x, group, elites)
+        elif propagation == "expectation":
+            means, logvars = self._forward_normalized(x.unsqueeze(0).expand(n_el, -1, -1), elites)
+            mean, logvar = means.mean(dim=0), th.logsumexp(logvars, dim=0) - math.log(n_el)
+        else:
+            raise ValueError(f"Unknown propagation {propagation!r}; use one of {PROPAGATIONS}.")
+        mean, logvar = self._to_original(mean, logvar)
+        if deterministic:
+            return obs + mean
+        eps = th.randn(mean.shape, generator=generator, device=rdev, dtype=mean.dtype).to(mean.device)
+        return obs + mean + th.exp(0.5 * logvar) * eps
