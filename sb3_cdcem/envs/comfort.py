@@ -1,0 +1,93 @@
+"""Fanger's predicted mean vote (PMV), ISO 7730 / ASHRAE 55, vectorised with numpy.
+
+The clothing surface temperature solves the heat balance of the clothed body by fixed-point
+iteration (the procedure of ISO 7730 Annex D), run on whole arrays at once: every element
+iterates until all have converged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+MET_W_M2 = 58.15
+"""One met in W/m2."""
+CLO_M2K_W = 0.155
+"""One clo in m2 K/W."""
+
+
+def saturation_pressure_pa(t: np.ndarray) -> np.ndarray:
+    """Saturation vapour pressure of water [Pa] (the formula ISO 7730 uses).
+
+    :param t: temperature [C], any shape
+    :return: same shape
+    """
+    return 1000.0 * np.exp(16.6536 - 4030.183 / (t + 235.0))
+
+
+def pmv(ta: np.ndarray | float, tr: np.ndarray | float, vr: np.ndarray | float, rh: np.ndarray | float,
+        met: np.ndarray | float, clo: np.ndarray | float, wme: np.ndarray | float = 0.0,
+        tol: float = 1.5e-5, max_iter: int = 200) -> np.ndarray:
+    """Predicted mean vote of ISO 7730 (all inputs broadcast together).
+
+    :param ta: air temperature [C]
+    :param tr: mean radiant temperature [C]
+    :param vr: relative air speed [m/s]
+    :param rh: relative humidity [%]
+    :param met: metabolic rate [met]
+    :param clo: clothing insulation [clo]
+    :param wme: external work [met]
+    :param tol: convergence tolerance of the clothing surface temperature (in units of 100 K)
+    :param max_iter: iteration limit
+    :return: PMV, array of the broadcast shape
+    :raises ValueError: when the iteration does not converge (inputs far outside any physical range)
+    """
+    ta, tr, vr, rh, met, clo, wme = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64)
+                                                          for x in (ta, tr, vr, rh, met, clo, wme)))
+    pa = rh * 10.0 * np.exp(16.6536 - 4030.183 / (ta + 235.0))  # water vapour pressure [Pa]
+    icl = CLO_M2K_W * clo
+    m = met * MET_W_M2
+    w = wme * MET_W_M2
+    mw = m - w
+    fcl = np.where(icl <= 0.078, 1.0 + 1.29 * icl, 1.05 + 0.645 * icl)
+    hcf = 12.1 * np.sqrt(vr)  # forced convection
+    taa = ta + 273.0
+    tra = tr + 273.0
+    # Fixed-point iteration on xn = (t_cl + 273) / 100.
+    p1 = icl * fcl
+    p2 = p1 * 3.96
+    p3 = p1 * 100.0
+    p4 = p1 * taa
+    p5 = 308.7 - 0.028 * mw + p2 * (tra / 100.0) ** 4
+    xn = (taa + (35.5 - ta) / (3.5 * icl + 0.1)) / 100.0
+    xf = xn
+    hc = hcf
+    for _ in range(max_iter):
+        xf = 0.5 * (xf + xn)
+        hcn = 2.38 * np.abs(100.0 * xf - taa) ** 0.25  # natural convection
+        hc = np.maximum(hcf, hcn)
+        xn_new = (p5 + p4 * hc - p2 * xf ** 4) / (100.0 + p3 * hc)
+        done = np.all(np.abs(xn_new - xf) <= tol)
+        xn = xn_new
+        if done:
+            break
+    else:
+        raise ValueError("PMV clothing temperature did not converge: check that the inputs are physical "
+                         "(temperatures in C, humidity in %, air speed in m/s, met and clo > 0).")
+    tcl = 100.0 * xn - 273.0
+    hl1 = 3.05e-3 * (5733.0 - 6.99 * mw - pa)  # skin diffusion
+    hl2 = np.where(mw > MET_W_M2, 0.42 * (mw - MET_W_M2), 0.0)  # sweating
+    hl3 = 1.7e-5 * m * (5867.0 - pa)  # latent respiration
+    hl4 = 0.0014 * m * (34.0 - ta)  # dry respiration
+    hl5 = 3.96 * fcl * (xn ** 4 - (tra / 100.0) ** 4)  # radiation
+    hl6 = fcl * hc * (tcl - ta)  # convection
+    ts = 0.303 * np.exp(-0.036 * m) + 0.028
+    return ts * (mw - hl1 - hl2 - hl3 - hl4 - hl5 - hl6)
+
+
+def ppd(pmv_value: np.ndarray) -> np.ndarray:
+    """Predicted percentage dissatisfied [%] from the PMV.
+
+    :param pmv_value: PMV, any shape
+    :return: same shape
+    """
+    return 100.0 - 95.0 * np.exp(-0.03353 * pmv_value ** 4 - 0.2179 * pmv_value ** 2)

@@ -1,0 +1,348 @@
+"""Reduced-order thermal model and cooling plant of the DOE large office.
+
+One typical floor is modelled as five zones (core, south, east, north, west), each with an air node
+(air plus furnishings) and a mass node (floor slab, ceiling and walls), coupled to each other, to
+the outdoors and between zones. The building is ``n_floors`` identical floors (12 above grade plus
+the basement, taken as a typical floor): every energy figure is the floor's times ``n_floors``.
+
+Per zone ``i`` (``T_a`` air, ``T_m`` mass, ``T_o`` outdoor dry bulb)::
+
+    C_a dT_a/dt = G_a + H_win (T_o - T_a) + H_vent (T_o - T_a) + H_am (T_m - T_a)
+                  + sum_j K_ij (T_j - T_a) - Q_cool + Q_heat
+    C_m dT_m/dt = G_m + H_am (T_a - T_m) + H_wall (T_o - T_m)
+
+``G_a`` and ``G_m`` are the convective and radiant/solar parts of the internal and solar gains,
+``H_vent`` holds infiltration and (while the air handlers run) the outdoor-air stream. Ideal
+thermostats meet the cooling load that holds ``T_a`` at the set-point, up to each zone's capacity;
+electric baseboards hold the heating set-point. The equations are integrated with explicit Euler
+substeps; the cooling of a substep is the one that brings the air node to the set-point at its end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sb3_cdcem.envs import schedules
+from sb3_cdcem.envs.weather import (
+    EPWData,
+    facade_irradiance,
+    humidity_ratio,
+    interpolate_hourly,
+    solar_position,
+    wet_bulb,
+)
+
+ZONES: tuple[str, ...] = ("core", "south", "east", "north", "west")
+"""Zone order of every per-zone array."""
+
+RHO_AIR = 1.2  # kg/m3
+CP_AIR = 1006.0  # J/(kg K)
+H_FG = 2.45e6  # J/kg, latent heat of condensation at coil conditions
+
+
+@dataclass(frozen=True)
+class BuildingParams:
+    """Parameters of the reduced-order DOE large office (SI units; per m2 means per m2 of floor).
+
+    Geometry, envelope and internal-gain densities are those of the DOE large office (REFERENCE
+    section 9); plant and capacity figures are engineering estimates chosen for this model (see
+    ``docs/building.md``).
+    """
+
+    # Geometry of one floor.
+    length: float = 73.11  # south and north facades [m]
+    width: float = 48.74  # east and west facades [m]
+    perimeter_depth: float = 4.57  # [m]
+    floor_height: float = 3.96  # floor to floor [m]
+    ceiling_height: float = 2.74  # floor to ceiling, height of the interior partitions [m]
+    n_floors: int = 13  # 12 floors + basement taken as typical floors
+    # Envelope.
+    wwr: float = 0.38
+    u_window: float = 3.236  # W/(m2 K)
+    shgc: float = 0.39
+    u_wall: float = 0.6  # opaque facade, to the mass node [W/(m2 K)]
+    u_roof: float = 0.36  # roof; one roof is spread over the n_floors floors' core zones
+    u_partition: float = 10.0  # open-plan boundaries: partitions + air exchange [W/(m2 K) of boundary]
+    ground_albedo: float = 0.2
+    incidence_b0: float = 0.1  # ASHRAE incidence-angle modifier of the glazing, 1 - b0 (1/cos - 1)
+    diffuse_transmission_factor: float = 0.9  # hemispherical average of the angle modifier
+    # Thermal capacities and air-mass coupling (ISO 13790 "medium" construction).
+    c_air: float = 16e3  # J/(m2 K)
+    c_mass: float = 165e3  # J/(m2 K)
+    h_air_mass: float = 9.5  # W/(m2 K)
+    # Internal gains.
+    lights: float = 10.76  # W/m2
+    plug: float = 10.76  # W/m2
+    people_density: float = 0.0538  # persons / m2
+    people_heat: float = 120.0  # W/person (met 1.2)
+    people_sensible_fraction: float = 0.6
+    lights_radiant_fraction: float = 0.6
+    plug_radiant_fraction: float = 0.5
+    people_radiant_fraction: float = 0.5
+    solar_to_mass_fraction: float = 0.7
+    # Air exchange.
+    infiltration: float = 3.02e-4  # m3/s per m2 of facade, with the air handlers off
+    infiltration_fraction_hvac_on: float = 0.25
+    oa_per_person: float = 2.5e-3  # m3/s (ASHRAE 62.1 office)
+    oa_per_area: float = 3.0e-4  # m3/(s m2)
+    indoor_rh: float = 50.0  # %, assumed (humidity is not simulated)
+    # Terminal capacities (sensible, per m2 of each zone: core, south, east, north, west).
+    cooling_capacity: tuple[float, ...] = (60.0, 140.0, 160.0, 90.0, 160.0)
+    heating_capacity: float = 60.0  # W/m2, electric baseboards
+    # Air handlers (VAV).
+    supply_air_temp: float = 12.8  # C, for the design air flow
+    design_zone_temp: float = 24.0  # C, for the design air flow
+    fan_pressure: float = 2000.0  # Pa, supply + return fans, total pressure rise
+    fan_efficiency: float = 0.55  # total (fan x motor x drive)
+    min_flow_fraction: float = 0.3
+    fan_curve: tuple[float, ...] = (0.0013, 0.1470, 0.9506, -0.0998)  # power fraction vs flow fraction
+    # Chillers (two water-cooled centrifugal), pumps and towers.
+    n_chillers: int = 2
+    chiller_capacity: float = 2.3e6  # W each
+    chiller_cop: float = 4.5  # at the reference condenser water temperature
+    chiller_eir_plr: tuple[float, ...] = (0.17149, 0.58775, 0.24086)  # power fraction vs part-load ratio
+    chiller_min_plr: float = 0.2  # below it the chiller false-loads (hot-gas bypass)
+    chiller_eir_slope: float = 0.025  # per K of condenser water above the reference
+    condenser_reference: float = 29.4  # C
+    tower_approach: float = 3.9  # K above the outdoor wet bulb
+    condenser_min: float = 18.0  # C, lowest condenser water temperature
+    chw_pump_power: float = 60e3  # W per running chiller (constant speed)
+    cw_pump_power: float = 50e3  # W per running chiller (constant speed)
+    tower_fan_power: float = 40e3  # W per running chiller's tower cell at full heat rejection
+    # Chiller plant on/off hysteresis, as fractions of one chiller's capacity.
+    chiller_on_fraction: float = 0.05
+    chiller_off_fraction: float = 0.02
+    # Comfort inputs.
+    radiant_air_weight: float = 0.5  # T_r = w T_a + (1 - w) T_m
+    met: float = 1.2
+    clo: float = 0.5
+    air_speed: float = 0.1  # m/s
+
+    def __post_init__(self) -> None:
+        if len(self.cooling_capacity) != 5:
+            raise ValueError(f"cooling_capacity needs 5 values (core, south, east, north, west), got "
+                             f"{self.cooling_capacity}.")
+        if self.n_floors < 1 or self.n_chillers < 1:
+            raise ValueError("n_floors and n_chillers must be at least 1.")
+        if not 0.0 <= self.chiller_off_fraction <= self.chiller_on_fraction:
+            raise ValueError("Chiller hysteresis needs 0 <= chiller_off_fraction <= chiller_on_fraction.")
+
+
+@dataclass
+class StepResult:
+    """Result of one control step of the thermal model and plant (per-zone arrays have shape ``(5,)``).
+
+    :param t_air: zone air temperatures at the end of the step [C]
+    :param t_mass: zone mass temperatures at the end of the step [C]
+    :param q_cool: mean sensible cooling per zone over the step, building level [W]
+    :param q_heat: mean heating per zone over the step, building level [W]
+    :param coil_load: cooling the chillers must supply (sensible + latent + fan heat) [W]
+    :param fan_power: [W]
+    :param heating_power: [W]
+    """
+
+    t_air: np.ndarray
+    t_mass: np.ndarray
+    q_cool: np.ndarray
+    q_heat: np.ndarray
+    coil_load: float
+    fan_power: float
+    heating_power: float
+    extra: dict = field(default_factory=dict)
+
+
+class ReducedOrderOffice:
+    """Five-zone, two-node-per-zone model of one floor, with its exogenous inputs over a year.
+
+    The constructor precomputes, at ``steps_per_hour`` steps an hour over the whole weather year,
+    every exogenous input (gains, outdoor conditions, schedules), so a control step only indexes arrays.
+    Time index ``k`` is the step ``[k, k + 1)`` counted from 1 January 00:00; its inputs are the
+    weather at the step's mid-point and the schedules of the hour it lies in.
+
+    :param weather: hourly weather
+    :param params: building parameters
+    :param steps_per_hour: control steps per hour (6 for 10 minutes)
+    """
+
+    def __init__(self, weather: EPWData, params: BuildingParams | None = None, steps_per_hour: int = 6) -> None:
+        if steps_per_hour < 1:
+            raise ValueError(f"steps_per_hour must be >= 1, got {steps_per_hour}.")
+        self.p = params or BuildingParams()
+        self.weather = weather
+        self.steps_per_hour = steps_per_hour
+        self.step_seconds = 3600.0 / steps_per_hour
+        self._build_network()
+        self._precompute_inputs()
+
+    # ------------------------------------------------------------------ network
+    def _build_network(self) -> None:
+        p = self.p
+        d = p.perimeter_depth
+        core_l, core_w = p.length - 2 * d, p.width - 2 * d
+        self.area = np.array([core_l * core_w, (p.length + core_l) / 2 * d, (p.width + core_w) / 2 * d,
+                              (p.length + core_l) / 2 * d, (p.width + core_w) / 2 * d])
+        facade_len = np.array([0.0, p.length, p.width, p.length, p.width])
+        facade_area = facade_len * p.floor_height
+        self.window_area = p.wwr * facade_area
+        self.facade_area = facade_area
+        self.facade_azimuth = np.array([180.0, 90.0, 0.0, 270.0])  # south, east, north, west normals
+        self.c_a = p.c_air * self.area
+        self.c_m = p.c_mass * self.area
+        self.h_am = p.h_air_mass * self.area
+        self.h_win = p.u_window * self.window_area
+        self.h_wall = p.u_wall * (1.0 - p.wwr) * facade_area
+        self.h_wall[0] = p.u_roof * p.length * p.width / p.n_floors  # roof share, on the core's mass
+        # Inter-zone conductances (Laplacian matrix K: (K @ T)_i = sum_j K_ij (T_j - T_i)).
+        k = np.zeros((5, 5))
+        core_side = np.array([0.0, core_l, core_w, core_l, core_w]) * p.ceiling_height * p.u_partition
+        corner = np.sqrt(2.0) * d * p.ceiling_height * p.u_partition
+        for i in range(1, 5):
+            k[0, i] = k[i, 0] = core_side[i]
+            j = 1 + i % 4  # neighbouring perimeter zone
+            k[i, j] = k[j, i] = corner
+        self.k_matrix = k - np.diag(k.sum(axis=1))
+        self.q_cool_max = np.asarray(self.p.cooling_capacity) * self.area
+        self.q_heat_max = p.heating_capacity * self.area
+        dt_design = p.design_zone_temp - p.supply_air_temp
+        self.design_flow = self.q_cool_max / (RHO_AIR * CP_AIR * dt_design)  # m3/s per zone (one floor)
+        self.fan_design_power = self.design_flow.sum() * p.fan_pressure / p.fan_efficiency  # one floor
+        self.oa_flow = p.oa_per_person * p.people_density * self.area + p.oa_per_area * self.area  # m3/s
+        self.infiltration_flow = p.infiltration * facade_area  # m3/s, air handlers off
+
+    # ------------------------------------------------------------------ inputs
+    def _precompute_inputs(self) -> None:
+        p, w, sph = self.p, self.weather, self.steps_per_hour
+        n = w.n_hours * sph
+        self.n_steps_year = n
+        k = np.arange(n)
+        day = k // (24 * sph)
+        self.hour_of_day = (k % (24 * sph)) / sph  # at the step's start
+        self.weekday = (w.start_weekday + day) % 7
+        self.day_index = day
+        self.t_out = interpolate_hourly(w.dry_bulb, sph, 0.0)
+        self.rh_out = np.clip(interpolate_hourly(w.rel_humidity, sph, 0.0), 0.0, 100.0)
+        self.dew_point = interpolate_hourly(w.dew_point, sph, 0.0)
+        self.pressure = interpolate_hourly(w.pressure, sph, 0.0)
+        self.ghi = np.maximum(interpolate_hourly(w.ghi, sph, 0.5), 0.0)
+        dni = np.maximum(interpolate_hourly(w.dni, sph, 0.5), 0.0)
+        dhi = np.maximum(interpolate_hourly(w.dhi, sph, 0.5), 0.0)
+        self.w_out = humidity_ratio(self.dew_point, self.pressure)
+        self.t_wb = wet_bulb(self.t_out, self.rh_out)
+        mid_hour = self.hour_of_day + 0.5 / sph
+        zen, az = solar_position(day + 1.0, mid_hour, w.latitude, w.longitude, w.time_zone)
+        sun_up = zen < np.pi / 2
+        # EPW beam data can be nonzero with the computed sun just below the horizon: drop it then.
+        dni = np.where(sun_up, dni, 0.0)
+        beam, diff, cos_inc = facade_irradiance(dni, dhi, self.ghi, zen, az, self.facade_azimuth, p.ground_albedo)
+        iam = np.clip(1.0 - p.incidence_b0 * (1.0 / np.maximum(cos_inc, 1e-3) - 1.0), 0.0, 1.0)
+        transmitted = p.shgc * (beam * iam + p.diffuse_transmission_factor * diff)  # W/m2 of glass, T x 4
+        solar = np.zeros((n, 5))
+        solar[:, 1:] = transmitted * self.window_area[None, 1:]
+        self.solar_gain = solar  # W per zone, one floor
+        self.occupancy = schedules.lookup(schedules.OCCUPANCY, self.weekday, self.hour_of_day)
+        light = schedules.lookup(schedules.LIGHTS, self.weekday, self.hour_of_day)
+        equip = schedules.lookup(schedules.EQUIPMENT, self.weekday, self.hour_of_day)
+        self.available = schedules.lookup(schedules.HVAC_AVAILABLE, self.weekday, self.hour_of_day)
+        self.nsu_setpoint = schedules.lookup(schedules.COOLING_SETPOINT, self.weekday, self.hour_of_day)
+        self.heating_setpoint = schedules.lookup(schedules.HEATING_SETPOINT, self.weekday, self.hour_of_day)
+        a = self.area[None, :]
+        people_sens = (self.occupancy * p.people_density * p.people_heat * p.people_sensible_fraction)[:, None] * a
+        lights_w = (light * p.lights)[:, None] * a
+        plug_w = (equip * p.plug)[:, None] * a
+        self.gain_air = ((1 - p.lights_radiant_fraction) * lights_w + (1 - p.plug_radiant_fraction) * plug_w
+                         + (1 - p.people_radiant_fraction) * people_sens + (1 - p.solar_to_mass_fraction) * solar)
+        self.gain_mass = (p.lights_radiant_fraction * lights_w + p.plug_radiant_fraction * plug_w
+                          + p.people_radiant_fraction * people_sens + p.solar_to_mass_fraction * solar)
+        self.people_latent = (self.occupancy * p.people_density * p.people_heat
+                              * (1 - p.people_sensible_fraction)) * self.area.sum()  # W, one floor
+        # Air exchange conductance per zone [W/K]: infiltration (+ outdoor air while the AHUs run).
+        inf = self.infiltration_flow[None, :] * np.where(self.available > 0, p.infiltration_fraction_hvac_on,
+                                                          1.0)[:, None]
+        self.h_vent = RHO_AIR * CP_AIR * (inf + self.available[:, None] * self.oa_flow[None, :])
+        self.h_air_out = self.h_vent + self.h_win[None, :]
+        # Indoor humidity ratio at 24 C and the assumed indoor RH, for the outdoor-air latent load.
+        pws = 610.94 * np.exp(17.625 * 24.0 / (24.0 + 243.04))
+        pw = p.indoor_rh / 100.0 * pws
+        self.w_in = 0.621945 * pw / (101325.0 - pw)
+        self.oa_latent = (self.available * RHO_AIR * self.oa_flow.sum()
+                          * np.maximum(self.w_out - self.w_in, 0.0) * H_FG)  # W, one floor
+        self.condenser_temp = np.maximum(self.t_wb + p.tower_approach, p.condenser_min)
+
+    # ------------------------------------------------------------------ dynamics
+    def step(self, k: int, t_air: np.ndarray, t_mass: np.ndarray, setpoint: np.ndarray, substeps: int,
+             cooling: bool = True) -> StepResult:
+        """Integrate one control step.
+
+        :param k: time index (step of the year; wrapped modulo the year)
+        :param t_air: zone air temperatures [C], shape ``(5,)``
+        :param t_mass: zone mass temperatures [C], shape ``(5,)``
+        :param setpoint: zone cooling set-points [C], shape ``(5,)``
+        :param substeps: Euler substeps per control step
+        :param cooling: whether the chilled water is available (``False``: zones float above set-point)
+        :return: the state at the end of the step and the step-mean loads and air-side powers
+        """
+        k = k % self.n_steps_year
+        p = self.p
+        dt = self.step_seconds / substeps
+        to = self.t_out[k]
+        g_a, g_m = self.gain_air[k], self.gain_mass[k]
+        h_ao = self.h_air_out[k]
+        hsp = self.heating_setpoint[k]
+        ca_dt = self.c_a / dt
+        qmax = self.q_cool_max if cooling else 0.0
+        ta, tm = t_air, t_mass
+        qc_sum = np.zeros(5)
+        qh_sum = np.zeros(5)
+        for _ in range(substeps):
+            q_other = g_a + h_ao * (to - ta) + self.h_am * (tm - ta) + self.k_matrix @ ta
+            ta_free = ta + q_other / ca_dt
+            qc = np.clip(ca_dt * (ta_free - setpoint), 0.0, qmax)
+            qh = np.clip(ca_dt * (hsp - ta_free), 0.0, self.q_heat_max)
+            tm = tm + (g_m + self.h_am * (ta - tm) + self.h_wall * (to - tm)) * (dt / self.c_m)
+            ta = ta_free + (qh - qc) / ca_dt
+            qc_sum += qc
+            qh_sum += qh
+        qc_mean = qc_sum / substeps
+        qh_mean = qh_sum / substeps
+        nf = p.n_floors
+        cooling_on = bool(qc_mean.sum() > 0.0)
+        running = cooling_on or self.available[k] > 0
+        if running:
+            frac = np.maximum(p.min_flow_fraction, qc_mean / self.q_cool_max)
+            flow = float(frac @ self.design_flow / self.design_flow.sum())
+            c = p.fan_curve
+            fan = nf * self.fan_design_power * (c[0] + flow * (c[1] + flow * (c[2] + flow * c[3])))
+        else:
+            fan = 0.0
+        coil = 0.0
+        if cooling_on:
+            coil = nf * (qc_mean.sum() + self.oa_latent[k] + self.people_latent[k]) + fan
+        return StepResult(t_air=ta, t_mass=tm, q_cool=nf * qc_mean, q_heat=nf * qh_mean, coil_load=coil,
+                          fan_power=fan, heating_power=nf * float(qh_mean.sum()))
+
+    def chiller_power(self, k: int, load: float) -> tuple[float, float, float, int]:
+        """Electric power of the chillers, pumps and tower fans meeting a coil load.
+
+        Chillers are staged: the lead chiller alone up to its capacity, then both share the load.
+
+        :param k: time index
+        :param load: cooling load [W]
+        :return: ``(chiller, pumps, tower)`` power [W] and the number of chillers running
+        """
+        p = self.p
+        if load <= 0.0:
+            return 0.0, 0.0, 0.0, 0
+        n_on = int(min(p.n_chillers, np.ceil(load / p.chiller_capacity)))
+        plr = min(load / (n_on * p.chiller_capacity), 1.0)
+        plr_eff = max(plr, p.chiller_min_plr)
+        a = p.chiller_eir_plr
+        eir_t = max(1.0 + p.chiller_eir_slope * (self.condenser_temp[k % self.n_steps_year] - p.condenser_reference),
+                    0.5)
+        chiller = n_on * p.chiller_capacity / p.chiller_cop * eir_t * (a[0] + plr_eff * (a[1] + plr_eff * a[2]))
+        pumps = n_on * (p.chw_pump_power + p.cw_pump_power)
+        rejected = min(load, n_on * p.chiller_capacity) + chiller
+        rejected_design = n_on * p.chiller_capacity * (1.0 + 1.0 / p.chiller_cop)
+        tower = n_on * p.tower_fan_power * min(rejected / rejected_design, 1.0) ** 3
+        return chiller, pumps, tower, n_on
