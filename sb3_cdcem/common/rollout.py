@@ -1,0 +1,96 @@
+"""Differentiable model rollouts: the planning objectives of (constrained) CEM.
+
+Particle layout: for ``B`` start states, ``N`` candidate action sequences each and ``P``
+particles per sequence, the ``M = P * B * N`` particles are stacked particle-major: row
+``m = p * (B * N) + b * N + n``. With ``"tsinf"`` propagation particle ``p`` keeps elite
+``p // (P / n_elites)`` when ``P`` is a multiple of ``n_elites`` (equal contiguous blocks, the
+fast path of :meth:`ProbabilisticEnsemble.step`), else elite ``p % n_elites``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch as th
+
+from sb3_cdcem.common.dynamics import PROPAGATIONS, ProbabilisticEnsemble
+
+TransitionFn = Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]
+"""``fn(obs: ... x O, action: ... x A, next_obs: ... x O) -> ...`` on torch tensors."""
+
+COST_AGGREGATIONS = ("mean", "max")
+
+
+def model_rollout(
+    dynamics: ProbabilisticEnsemble,
+    obs0: th.Tensor,
+    actions: th.Tensor,
+    reward_fn: TransitionFn,
+    cost_fn: TransitionFn,
+    gamma: float = 1.0,
+    n_particles: int | None = None,
+    propagation: str = "tsinf",
+    cost_aggregation: str = "mean",
+    generator: th.Generator | None = None,
+    deterministic: bool = False,
+) -> tuple[th.Tensor, th.Tensor]:
+    """Roll candidate action sequences through the ensemble and score them.
+
+    All ``P * B * N`` particles advance together: one batched :meth:`ProbabilisticEnsemble.step`
+    per horizon step. Only the running state and the running sums are kept (autograd keeps what
+    the backward pass needs). Gradients flow to ``actions`` and ``obs0``. Episode ends inside the
+    horizon are not modelled.
+
+    :param dynamics: the fitted ensemble
+    :param obs0: start observations ``B x O``
+    :param actions: action sequences ``B x N x H x A``
+    :param reward_fn: reward of a transition, ``(M x O, M x A, M x O) -> M``
+    :param cost_fn: expected constraint cost of a transition, ``(M x O, M x A, M x O) -> M``
+    :param gamma: discount of the planned return (the cost is not discounted)
+    :param n_particles: particles ``P`` per action sequence (default: ``dynamics.n_elites``)
+    :param propagation: ``"tsinf"``, ``"ts1"`` or ``"expectation"`` (see :meth:`ProbabilisticEnsemble.step`)
+    :param cost_aggregation: ``"mean"`` over particles, or ``"max"`` (worst particle, the RCE rule)
+    :param generator: random generator for member choice and noise
+    :param deterministic: propagate the predicted means without noise
+    :return: planned return ``sum_t gamma^t r_t`` averaged over particles, ``B x N``; and planned cost
+        ``sum_t c_t`` averaged (``"mean"``) or maximised (``"max"``) over particles, ``B x N``
+    """
+    if obs0.ndim != 2 or actions.ndim != 4 or actions.shape[0] != obs0.shape[0]:
+        raise ValueError(
+            f"model_rollout needs obs0 B x O and actions B x N x H x A with the same B, got {tuple(obs0.shape)} "
+            f"and {tuple(actions.shape)}."
+        )
+    if obs0.shape[1] != dynamics.obs_dim or actions.shape[3] != dynamics.action_dim:
+        raise ValueError(
+            f"obs0 must end with obs_dim={dynamics.obs_dim} and actions with action_dim={dynamics.action_dim}, "
+            f"got {tuple(obs0.shape)} and {tuple(actions.shape)}."
+        )
+    if propagation not in PROPAGATIONS:
+        raise ValueError(f"Unknown propagation {propagation!r}; use one of {PROPAGATIONS}.")
+    if cost_aggregation not in COST_AGGREGATIONS:
+        raise ValueError(f"Unknown cost_aggregation {cost_aggregation!r}; use one of {COST_AGGREGATIONS}.")
+    n_el = dynamics.n_elites
+    n_part = n_el if n_particles is None else int(n_particles)
+    if n_part < 1:
+        raise ValueError(f"n_particles must be >= 1, got {n_particles}.")
+    b, n, horizon, a_dim = actions.shape
+    bn, m = b * n, n_part * b * n
+
+    member_idx = None
+    if propagation == "tsinf" and n_part % n_el != 0:
+        member_idx = (th.arange(n_part, device=obs0.device) % n_el).repeat_interleave(bn)
+
+    state = obs0.unsqueeze(1).expand(b, n, -1).reshape(1, bn, -1).expand(n_part, -1, -1).reshape(m, -1)
+    ret = obs0.new_zeros(n_part, b, n)
+    cost = obs0.new_zeros(n_part, b, n)
+    discount = 1.0
+    for t in range(horizon):
+        act = actions[:, :, t].reshape(1, bn, a_dim).expand(n_part, -1, -1).reshape(m, a_dim)
+        next_state = dynamics.step(
+            state, act, propagation, member_idx=member_idx, generator=generator, deterministic=deterministic
+        )
+        ret = ret + discount * reward_fn(state, act, next_state).reshape(n_part, b, n)
+        cost = cost + cost_fn(state, act, next_state).reshape(n_part, b, n)
+        state, discount = next_state, discount * gamma
+    planned_cost = cost.mean(dim=0) if cost_aggregation == "mean" else cost.amax(dim=0)
+    return ret.mean(dim=0), planned_cost

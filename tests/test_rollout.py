@@ -1,0 +1,137 @@
+"""Tests of the differentiable model rollout."""
+
+from __future__ import annotations
+
+import pytest
+import torch as th
+
+from sb3_cdcem.common.dynamics import ProbabilisticEnsemble
+from sb3_cdcem.common.rollout import model_rollout
+
+OBS, ACT, ENS = 2, 1, 3
+
+
+def _linear_ensemble(dtype: th.dtype = th.float32, logvar: float = -4.0) -> tuple[ProbabilisticEnsemble, list]:
+    """An ensemble without hidden layers whose member e predicts delta = A_e s + B_e a (identity normalisers)."""
+    model = ProbabilisticEnsemble(OBS, ACT, ensemble_size=ENS, n_elites=ENS, hidden_sizes=(),
+                                  learn_logvar_bounds=False).to(dtype)
+    g = th.Generator().manual_seed(0)
+    mats = []
+    with th.no_grad():
+        for e in range(ENS):  # building the fixture, not library code
+            a_mat = 0.1 * th.randn(OBS, OBS, generator=g, dtype=dtype)
+            b_mat = 0.5 * th.randn(OBS, ACT, generator=g, dtype=dtype)
+            model.output.weight[e].zero_()
+            model.output.weight[e, :OBS, :OBS] = a_mat.T
+            model.output.weight[e, OBS:, :OBS] = b_mat.T
+            model.output.bias[e].zero_()
+            model.output.bias[e, 0, OBS:] = logvar
+            mats.append((a_mat, b_mat))
+    return model, mats
+
+
+def reward_fn(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
+    return -(next_obs**2).sum(-1) - 0.1 * (action**2).sum(-1) + 0.05 * obs[..., 0]
+
+
+def cost_fn(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
+    return th.sigmoid(4.0 * (next_obs[..., 0] - 0.2))
+
+
+def test_return_matches_hand_computation() -> None:
+    model, mats = _linear_ensemble()
+    g = th.Generator().manual_seed(1)
+    obs0 = th.randn(2, OBS, generator=g)
+    actions = th.rand(2, 4, 5, ACT, generator=g) * 2 - 1
+    gamma = 0.9
+    for n_particles in (3, 6, 4):  # one per elite; blocks of 2 per elite; round robin (4 % 3 != 0)
+        ret, cost = model_rollout(model, obs0, actions, reward_fn, cost_fn, gamma=gamma, n_particles=n_particles,
+                                  propagation="tsinf", deterministic=True)
+        assert ret.shape == (2, 4) and cost.shape == (2, 4)
+        exp_ret, exp_cost = th.zeros(2, 4), th.zeros(2, 4)
+        for b in range(2):
+            for n in range(4):
+                for p in range(n_particles):
+                    e = p // (n_particles // 3) if n_particles % 3 == 0 else p % 3
+                    a_mat, b_mat = mats[e]
+                    s = obs0[b]
+                    for t in range(5):
+                        a = actions[b, n, t]
+                        s2 = s + a_mat @ s + b_mat @ a
+                        exp_ret[b, n] += gamma**t * reward_fn(s, a, s2) / n_particles
+                        exp_cost[b, n] += cost_fn(s, a, s2) / n_particles
+                        s = s2
+        th.testing.assert_close(ret, exp_ret, rtol=1e-5, atol=1e-5)
+        th.testing.assert_close(cost, exp_cost, rtol=1e-5, atol=1e-5)
+    # Expectation propagation with one step equals the mean of the members' one-step predictions.
+    ret, _ = model_rollout(model, obs0, actions[:, :, :1], reward_fn, cost_fn, propagation="expectation",
+                           deterministic=True, n_particles=1)
+    s2 = obs0[:, None] + sum((obs0 @ a.T)[:, None] + actions[:, :, 0] @ bm.T for a, bm in mats) / 3
+    th.testing.assert_close(ret, reward_fn(obs0[:, None], actions[:, :, 0], s2), rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("propagation", ["tsinf", "ts1", "expectation"])
+def test_gradient_matches_finite_differences(propagation: str) -> None:
+    model, _ = _linear_ensemble(th.float64, logvar=-2.0)
+    g = th.Generator().manual_seed(2)
+    obs0 = th.randn(1, OBS, generator=g, dtype=th.float64).requires_grad_(True)
+    actions = (th.rand(1, 2, 3, ACT, generator=g, dtype=th.float64) - 0.5).requires_grad_(True)
+
+    def objective(o: th.Tensor, a: th.Tensor) -> th.Tensor:
+        # Re-seeded generator: the same members and noise in every call (reparameterised sampling).
+        ret, cost = model_rollout(model, o, a, reward_fn, cost_fn, gamma=0.95, n_particles=3,
+                                  propagation=propagation, generator=th.Generator().manual_seed(7))
+        return (ret - 2.0 * cost).sum()
+
+    objective(obs0, actions).backward()
+    assert actions.grad is not None and obs0.grad is not None
+    eps = 1e-6
+    fd = th.zeros_like(actions)
+    flat = fd.view(-1)
+    with th.no_grad():
+        for i in range(actions.numel()):  # finite differences of the reference, not library code
+            d = th.zeros_like(actions).view(-1)
+            d[i] = eps
+            d = d.view_as(actions)
+            flat[i] = (objective(obs0, actions + d) - objective(obs0, actions - d)) / (2 * eps)
+    th.testing.assert_close(actions.grad, fd, rtol=1e-5, atol=1e-7)
+    assert actions.grad.abs().sum() > 0 and obs0.grad.abs().sum() > 0
+    assert th.autograd.gradcheck(lambda o: objective(o, actions.detach()), (obs0.detach().requires_grad_(True),))
+
+
+def test_max_aggregation_and_noise() -> None:
+    model, _ = _linear_ensemble(logvar=-1.0)
+    g = th.Generator().manual_seed(3)
+    obs0 = th.randn(3, OBS, generator=g)
+    actions = th.rand(3, 8, 6, ACT, generator=g) * 2 - 1
+    kwargs = dict(n_particles=9, propagation="ts1")
+    r_mean, c_mean = model_rollout(model, obs0, actions, reward_fn, cost_fn, generator=th.Generator().manual_seed(0),
+                                   cost_aggregation="mean", **kwargs)
+    r_max, c_max = model_rollout(model, obs0, actions, reward_fn, cost_fn, generator=th.Generator().manual_seed(0),
+                                 cost_aggregation="max", **kwargs)
+    th.testing.assert_close(r_mean, r_max)  # same particles
+    assert (c_max >= c_mean - 1e-6).all() and (c_max > c_mean + 1e-3).any()
+    # Noise makes different seeds differ; deterministic rollouts ignore the generator.
+    r_other, _ = model_rollout(model, obs0, actions, reward_fn, cost_fn, generator=th.Generator().manual_seed(1),
+                               **kwargs)
+    assert not th.allclose(r_mean, r_other)
+    d1 = model_rollout(model, obs0, actions, reward_fn, cost_fn, propagation="tsinf", deterministic=True,
+                       generator=th.Generator().manual_seed(0))
+    d2 = model_rollout(model, obs0, actions, reward_fn, cost_fn, propagation="tsinf", deterministic=True,
+                       generator=th.Generator().manual_seed(1))
+    th.testing.assert_close(d1, d2)
+
+
+def test_bad_arguments() -> None:
+    model, _ = _linear_ensemble()
+    obs0, actions = th.zeros(2, OBS), th.zeros(2, 3, 4, ACT)
+    with pytest.raises(ValueError, match="B x N x H x A"):
+        model_rollout(model, obs0, actions[0], reward_fn, cost_fn)
+    with pytest.raises(ValueError, match="obs_dim"):
+        model_rollout(model, th.zeros(2, 5), actions, reward_fn, cost_fn)
+    with pytest.raises(ValueError, match="propagation"):
+        model_rollout(model, obs0, actions, reward_fn, cost_fn, propagation="bad")
+    with pytest.raises(ValueError, match="cost_aggregation"):
+        model_rollout(model, obs0, actions, reward_fn, cost_fn, cost_aggregation="sum")
+    with pytest.raises(ValueError, match="n_particles"):
+        model_rollout(model, obs0, actions, reward_fn, cost_fn, n_particles=0)
