@@ -102,7 +102,18 @@ class CostReplayBuffer(ReplayBuffer):
         self.costs[self.pos] = costs
         super().add(obs, next_obs, action, reward, done, infos)
 
-    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> CostReplayBufferSamples:
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> CostReplayBufferSamples:  # type: ignore[override]
+        """Sample transitions uniformly (with their costs).
+
+        :param batch_size: number of transitions ``B``
+        :param env: VecNormalize used to normalise observations and rewards, or ``None``
+        :return: samples with ``B x ...`` fields (``B x 1`` for dones, rewards and costs)
+        """
+        return super().sample(batch_size, env=env)  # type: ignore[return-value]
+
+    def _get_samples(  # type: ignore[override]
+        self, batch_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> CostReplayBufferSamples:
         """Gather transitions at ``batch_inds`` (time indices) from random envs.
 
         :param batch_inds: time indices ``B``
