@@ -173,16 +173,17 @@ class BuildingEnv(gym.Env):
         """Simulate one step from the current state with the given set-points; update the state."""
         m, k = self.model, self.k
         res = m.step(k, self.t_air, self.t_mass, setpoint, self.substeps, cooling=True)
+        demand = res.extra["demand"]  # zones' sensible cooling request [W]
         started = False
         if not self.chiller_on:
-            if res.coil_load >= self._q_on:
+            if demand >= self._q_on:
                 self.chiller_on = True
                 started = True
                 self.starts_today += 1
-            elif res.coil_load > 0.0:  # load too small to start a chiller: the zones float this step
+            else:  # request too small to start a chiller: the zones float this step
                 res = m.step(k, self.t_air, self.t_mass, setpoint, self.substeps, cooling=False)
         chiller, pumps, tower, n_on = m.chiller_power(k, res.coil_load if self.chiller_on else 0.0)
-        if self.chiller_on and res.coil_load < self._q_off:
+        if self.chiller_on and demand < self._q_off:
             self.chiller_on = False
         power = res.fan_power + res.heating_power + chiller + pumps + tower
         energy_kwh = power * m.step_seconds / 3.6e6
@@ -202,7 +203,8 @@ class BuildingEnv(gym.Env):
             "energy_kwh": energy_kwh,
             "power_kw": {"chillers": chiller / 1e3, "fans": res.fan_power / 1e3, "pumps": pumps / 1e3,
                          "towers": tower / 1e3, "heating": res.heating_power / 1e3},
-            "cooling_load_kw": res.coil_load / 1e3,
+            "cooling_load_kw": res.coil_load / 1e3 if self.chiller_on or started else 0.0,
+            "cooling_demand_kw": demand / 1e3,
             "zone_temps": res.t_air.copy(),
             "mass_temps": res.t_mass.copy(),
             "pmv": zone_pmv,

@@ -41,8 +41,8 @@ def pmv(ta: np.ndarray | float, tr: np.ndarray | float, vr: np.ndarray | float, 
     :return: PMV, array of the broadcast shape
     :raises ValueError: when the iteration does not converge (inputs far outside any physical range)
     """
-    ta, tr, vr, rh, met, clo, wme = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64)
-                                                          for x in (ta, tr, vr, rh, met, clo, wme)))
+    ta, tr, vr, rh, met, clo, wme = (np.asarray(x, dtype=np.float64) for x in (ta, tr, vr, rh, met, clo, wme))
+    shape = np.broadcast_shapes(ta.shape, tr.shape, vr.shape, rh.shape, met.shape, clo.shape, wme.shape)
     pa = rh * 10.0 * np.exp(16.6536 - 4030.183 / (ta + 235.0))  # water vapour pressure [Pa]
     icl = CLO_M2K_W * clo
     m = met * MET_W_M2
@@ -81,7 +81,7 @@ def pmv(ta: np.ndarray | float, tr: np.ndarray | float, vr: np.ndarray | float, 
     hl5 = 3.96 * fcl * (xn ** 4 - (tra / 100.0) ** 4)  # radiation
     hl6 = fcl * hc * (tcl - ta)  # convection
     ts = 0.303 * np.exp(-0.036 * m) + 0.028
-    return ts * (mw - hl1 - hl2 - hl3 - hl4 - hl5 - hl6)
+    return np.broadcast_to(ts * (mw - hl1 - hl2 - hl3 - hl4 - hl5 - hl6), shape).copy()
 
 
 def ppd(pmv_value: np.ndarray) -> np.ndarray:

@@ -92,7 +92,9 @@ class BuildingParams:
     cooling_capacity: tuple[float, ...] = (60.0, 140.0, 160.0, 90.0, 160.0)
     heating_capacity: float = 60.0  # W/m2, electric baseboards
     # Air handlers (VAV).
-    supply_air_temp: float = 12.8  # C, for the design air flow
+    supply_air_temp: float = 12.8  # C, design supply-air temperature
+    sat_reset_max: float = 18.0  # C, supply-air temperature at zero load (reset)
+    sat_reset_load: float = 0.6  # largest zone part-load ratio from which the supply air is at 12.8 C
     design_zone_temp: float = 24.0  # C, for the design air flow
     fan_pressure: float = 2000.0  # Pa, supply + return fans, total pressure rise
     fan_efficiency: float = 0.55  # total (fan x motor x drive)
@@ -112,8 +114,8 @@ class BuildingParams:
     cw_pump_power: float = 50e3  # W per running chiller (constant speed)
     tower_fan_power: float = 40e3  # W per running chiller's tower cell at full heat rejection
     # Chiller plant on/off hysteresis, as fractions of one chiller's capacity.
-    chiller_on_fraction: float = 0.05
-    chiller_off_fraction: float = 0.02
+    chiller_on_fraction: float = 0.10
+    chiller_off_fraction: float = 0.05
     # Comfort inputs.
     radiant_air_weight: float = 0.5  # T_r = w T_a + (1 - w) T_m
     met: float = 1.2
@@ -255,32 +257,47 @@ class ReducedOrderOffice:
                          + (1 - p.people_radiant_fraction) * people_sens + (1 - p.solar_to_mass_fraction) * solar)
         self.gain_mass = (p.lights_radiant_fraction * lights_w + p.plug_radiant_fraction * plug_w
                           + p.people_radiant_fraction * people_sens + p.solar_to_mass_fraction * solar)
-        self.people_latent = (self.occupancy * p.people_density * p.people_heat
-                              * (1 - p.people_sensible_fraction)) * self.area.sum()  # W, one floor
-        # Air exchange conductance per zone [W/K]: infiltration (+ outdoor air while the AHUs run).
+        # Infiltration conductance per zone [W/K] (reduced while the air handlers pressurise the building).
         inf = self.infiltration_flow[None, :] * np.where(self.available > 0, p.infiltration_fraction_hvac_on,
                                                           1.0)[:, None]
-        self.h_vent = RHO_AIR * CP_AIR * (inf + self.available[:, None] * self.oa_flow[None, :])
-        self.h_air_out = self.h_vent + self.h_win[None, :]
-        # Indoor humidity ratio at 24 C and the assumed indoor RH, for the outdoor-air latent load.
+        self.h_air_out = RHO_AIR * CP_AIR * inf + self.h_win[None, :]
+        # Return air at the assumed indoor humidity (humidity ratio at 24 C and indoor_rh).
         pws = 610.94 * np.exp(17.625 * 24.0 / (24.0 + 243.04))
         pw = p.indoor_rh / 100.0 * pws
-        self.w_in = 0.621945 * pw / (101325.0 - pw)
-        self.oa_latent = (self.available * RHO_AIR * self.oa_flow.sum()
-                          * np.maximum(self.w_out - self.w_in, 0.0) * H_FG)  # W, one floor
+        self.w_in = float(0.621945 * pw / (101325.0 - pw))
+        ts = p.supply_air_temp
+        pws_sa = 610.94 * np.exp(17.625 * ts / (ts + 243.04))
+        self.w_sa_max = float(0.621945 * pws_sa / (101325.0 - pws_sa))  # saturated leaving-coil air
+        self.min_flow = p.min_flow_fraction * self.design_flow  # m3/s per zone
+        self.oa_fraction = min(self.oa_flow.sum() / self.min_flow.sum(), 1.0)  # at minimum flow
         self.condenser_temp = np.maximum(self.t_wb + p.tower_approach, p.condenser_min)
 
     # ------------------------------------------------------------------ dynamics
+    def fan_power(self, flow_fraction: float) -> float:
+        """Electric power of the building's supply and return fans [W].
+
+        :param flow_fraction: total air flow as a fraction of the design flow
+        :return: power [W]
+        """
+        c = self.p.fan_curve
+        f = flow_fraction
+        return self.p.n_floors * self.fan_design_power * (c[0] + f * (c[1] + f * (c[2] + f * c[3])))
+
     def step(self, k: int, t_air: np.ndarray, t_mass: np.ndarray, setpoint: np.ndarray, substeps: int,
              cooling: bool = True) -> StepResult:
         """Integrate one control step.
+
+        With ``cooling=True`` ideal thermostats remove the sensible load ``Q_cool`` that holds each air node at
+        its set-point (up to capacity); the VAV boxes supply 12.8 C air at ``max(min flow, Q_cool / dT)``, and
+        electric reheat offsets the minimum-flow air's excess cooling. With ``cooling=False`` (chillers off) the
+        air handlers, while scheduled, supply uncooled mixed air plus fan heat at minimum flow.
 
         :param k: time index (step of the year; wrapped modulo the year)
         :param t_air: zone air temperatures [C], shape ``(5,)``
         :param t_mass: zone mass temperatures [C], shape ``(5,)``
         :param setpoint: zone cooling set-points [C], shape ``(5,)``
         :param substeps: Euler substeps per control step
-        :param cooling: whether the chilled water is available (``False``: zones float above set-point)
+        :param cooling: whether chilled water is available
         :return: the state at the end of the step and the step-mean loads and air-side powers
         """
         k = k % self.n_steps_year
@@ -290,37 +307,69 @@ class ReducedOrderOffice:
         g_a, g_m = self.gain_air[k], self.gain_mass[k]
         h_ao = self.h_air_out[k]
         hsp = self.heating_setpoint[k]
+        available = self.available[k] > 0
         ca_dt = self.c_a / dt
-        qmax = self.q_cool_max if cooling else 0.0
         ta, tm = t_air, t_mass
         qc_sum = np.zeros(5)
         qh_sum = np.zeros(5)
+        ta_sum = np.zeros(5)
+        # Uncooled supply air (chillers off, air handlers scheduled): mixed air + fan heat at minimum flow.
+        supply_off = (not cooling) and available
+        if supply_off:
+            h_sup = RHO_AIR * CP_AIR * self.min_flow
+            w_ret = self.min_flow / self.min_flow.sum()
+            x = self.oa_fraction
+            dt_fan = self.fan_power(p.min_flow_fraction) / p.n_floors / (RHO_AIR * CP_AIR * self.min_flow.sum())
         for _ in range(substeps):
             q_other = g_a + h_ao * (to - ta) + self.h_am * (tm - ta) + self.k_matrix @ ta
+            if supply_off:
+                t_sup = (1.0 - x) * float(w_ret @ ta) + x * to + dt_fan
+                q_other = q_other + h_sup * (t_sup - ta)
             ta_free = ta + q_other / ca_dt
-            qc = np.clip(ca_dt * (ta_free - setpoint), 0.0, qmax)
+            if cooling:
+                qc = np.clip(ca_dt * (ta_free - setpoint), 0.0, self.q_cool_max)
+            else:
+                qc = np.zeros(5)
             qh = np.clip(ca_dt * (hsp - ta_free), 0.0, self.q_heat_max)
             tm = tm + (g_m + self.h_am * (ta - tm) + self.h_wall * (to - tm)) * (dt / self.c_m)
             ta = ta_free + (qh - qc) / ca_dt
             qc_sum += qc
             qh_sum += qh
+            ta_sum += ta
         qc_mean = qc_sum / substeps
         qh_mean = qh_sum / substeps
+        ta_mean = ta_sum / substeps
         nf = p.n_floors
-        cooling_on = bool(qc_mean.sum() > 0.0)
-        running = cooling_on or self.available[k] > 0
-        if running:
-            frac = np.maximum(p.min_flow_fraction, qc_mean / self.q_cool_max)
-            flow = float(frac @ self.design_flow / self.design_flow.sum())
-            c = p.fan_curve
-            fan = nf * self.fan_design_power * (c[0] + flow * (c[1] + flow * (c[2] + flow * c[3])))
-        else:
-            fan = 0.0
+        demand = float(qc_mean.sum()) * nf
+        fan = 0.0
         coil = 0.0
-        if cooling_on:
-            coil = nf * (qc_mean.sum() + self.oa_latent[k] + self.people_latent[k]) + fan
+        if cooling and (available or demand > 0.0):
+            # Supply-air temperature reset: 12.8 C while some zone needs at least sat_reset_load of its capacity,
+            # up to sat_reset_max as the largest part-load ratio falls to zero.
+            plr_max = float(np.max(qc_mean / self.q_cool_max))
+            t_sa = p.supply_air_temp + (p.sat_reset_max - p.supply_air_temp) * max(1.0 - plr_max / p.sat_reset_load,
+                                                                                    0.0)
+            # VAV boxes: the flow that meets the sensible load at the reset supply-air temperature, at least the
+            # minimum flow while scheduled (a night cycle runs at the flow the load needs). The zones receive
+            # exactly their sensible load (the reset and the boxes avoid overcooling; no reheat is modelled).
+            dt_air = np.maximum(ta_mean - t_sa, 1.0)
+            v_min = self.min_flow if available else 0.02 * self.design_flow
+            flow = np.clip(qc_mean / (RHO_AIR * CP_AIR * dt_air), v_min, self.design_flow)
+            v = float(flow.sum())
+            fan = self.fan_power(v / float(self.design_flow.sum()))
+            v_oa = min(float(self.oa_flow.sum()), v) if available else 0.0
+            x = v_oa / v
+            t_ret = float(flow @ ta_mean) / v
+            w_mix = (1.0 - x) * self.w_in + x * self.w_out[k]
+            pws_sa = 610.94 * np.exp(17.625 * t_sa / (t_sa + 243.04))
+            w_sa = min(w_mix, 0.621945 * pws_sa / (101325.0 - pws_sa))
+            oa_sensible = RHO_AIR * CP_AIR * v_oa * (to - t_ret)
+            latent = RHO_AIR * v * (w_mix - w_sa) * H_FG
+            coil = max(demand + nf * (oa_sensible + latent) + fan, 0.0)
+        elif supply_off:
+            fan = self.fan_power(p.min_flow_fraction)
         return StepResult(t_air=ta, t_mass=tm, q_cool=nf * qc_mean, q_heat=nf * qh_mean, coil_load=coil,
-                          fan_power=fan, heating_power=nf * float(qh_mean.sum()))
+                          fan_power=fan, heating_power=nf * float(qh_mean.sum()), extra={"demand": demand})
 
     def chiller_power(self, k: int, load: float) -> tuple[float, float, float, int]:
         """Electric power of the chillers, pumps and tower fans meeting a coil load.
