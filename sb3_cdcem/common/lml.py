@@ -1,0 +1,283 @@
+"""The limited multi-label (LML) projection of Amos, Koltun and Kolter (2019).
+
+``lml(x, k, tau)`` maps every row ``x`` (the last dimension of a tensor) to the point of the
+open unit cube that sums to ``k``:
+
+.. math::
+
+    y^\\star = \\arg\\min_{0 < y < 1,\\ 1^\\top y = k} -(x/\\tau)^\\top y - H_b(y),
+    \\qquad y^\\star_i = \\sigma(x_i / \\tau + \\nu),
+
+with ``H_b`` the binary entropy and ``nu`` the one scalar per row that solves
+``g(nu) = sum_i sigmoid(x_i / tau + nu) - k = 0``. ``tau -> 0`` gives the hard top-``k``
+indicator, ``tau -> inf`` gives ``k / n`` everywhere. The differentiable CEM uses it for soft elite
+weights.
+
+How it is computed (details in ``docs/lml.md``):
+
+* a bracket ``[nu_lo, nu_hi]`` from the ``k``-th and ``(k+1)``-th largest entries that is valid for
+  every ``n`` (``nu_lo = -z_(k) - log(n - k)``, ``nu_hi = -z_(k+1) + log(k)`` for integer ``k``);
+* safeguarded Newton on ``g`` (bisection whenever a Newton step leaves the current bracket, which
+  shrinks after every evaluation), all rows at once; float32 (and half) inputs take a few cheap
+  float32 steps first and always finish in float64, so the row sums hit ``k`` to about ``1e-6``
+  before the result is cast back;
+* the backward pass is the closed form of implicit differentiation, never autograd through the
+  iterations.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import warnings
+from collections.abc import Callable
+
+import torch
+from torch import Tensor, nn
+
+__all__ = ["LML", "lml"]
+
+# Newton steps taken in float32 before the float64 finish (float32/half inputs only).
+_FLOAT32_STEPS = 8
+# Below this many elements the float32 warm-up does not pay for its extra operations.
+_FLOAT32_MIN_NUMEL = 1 << 15
+# Off the CPU, a convergence check is a host sync: check only every few iterations there.
+_CHECK_EVERY_ACCELERATOR = 3
+# Most corrections of the rounding bias of a float32 (or half) output.
+_ROUNDING_STEPS = 4
+
+
+def _check_inputs(x: Tensor, k: float, tau: float, eps: float | None, max_iter: int) -> None:
+    """Raise ``ValueError`` with a fix for every bad argument (one host sync for the finiteness check)."""
+    if not isinstance(x, Tensor):
+        raise ValueError(f"lml: x must be a torch.Tensor, got {type(x).__name__}. Wrap it with torch.as_tensor(x).")
+    if not x.is_floating_point():
+        raise ValueError(f"lml: x must be a floating-point tensor, got dtype {x.dtype}. Convert it with x.float().")
+    if x.dim() == 0:
+        raise ValueError("lml: x must have at least one dimension (the projection runs over the last one); "
+                         "got a 0-d tensor. Use x.reshape(1, -1) for a single row.")
+    if isinstance(k, bool) or not isinstance(k, numbers.Real) or not math.isfinite(k) or k < 1:
+        raise ValueError(f"lml: k must be a finite number >= 1 (the sum of each output row), got {k!r}. "
+                         "Pass the number of elites, e.g. k=10; k >= n returns all ones.")
+    if isinstance(tau, bool) or not isinstance(tau, numbers.Real) or not math.isfinite(tau) or tau <= 0:
+        raise ValueError(f"lml: tau must be a finite temperature > 0, got {tau!r}. Use a small positive value "
+                         "such as 1e-2 for a near-hard top-k and a large one for near-uniform weights.")
+    if eps is not None and (isinstance(eps, bool) or not isinstance(eps, numbers.Real)
+                            or not math.isfinite(eps) or eps <= 0):
+        raise ValueError(f"lml: eps must be a finite tolerance > 0 on |sum(y) - k|, got {eps!r}. "
+                         "Leave it as None for the default (1e-9 for float64 inputs, 1e-6 otherwise).")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, numbers.Integral) or max_iter < 1:
+        raise ValueError(f"lml: max_iter must be an integer >= 1, got {max_iter!r}. The default (100) is ample.")
+    if x.numel() > 0 and not math.isfinite(float(x.detach().abs().amax())):
+        raise ValueError("lml: x contains NaN or infinite values; the projection needs finite scores. "
+                         "Check the upstream computation, or replace them first, e.g. with "
+                         "torch.nan_to_num(x, nan=0.0, posinf=1e4, neginf=-1e4).")
+
+
+def _newton(
+    fill: Callable[[Tensor], Tensor],
+    k: float,
+    nu: Tensor,
+    lo: Tensor,
+    hi: Tensor,
+    eps: float,
+    max_iter: int,
+    check_every: int,
+) -> tuple[Tensor, Tensor, Tensor, bool]:
+    """Safeguarded Newton on ``g(nu) = sum(sigmoid(z + nu)) - k``, all rows at once.
+
+    :param fill: ``fill(nu)`` writes ``sigmoid(z + nu)`` (``... x N``) into a reused buffer and returns it
+    :param k: target row sum
+    :param nu: starting point, ``...``, inside ``[lo, hi]``
+    :param lo: lower end of the bracket (``g(lo) <= 0``), ``...``
+    :param hi: upper end of the bracket (``g(hi) >= 0``), ``...``
+    :param eps: stop once ``|g| <= eps`` on every row
+    :param max_iter: most evaluations of ``g``
+    :param check_every: test for convergence (a host sync off the CPU) every this many evaluations
+    :return: ``(nu, y, |g|, converged)``; ``y = fill(nu)`` (``... x N``) belongs to the returned ``nu``
+    """
+    for it in range(1, max_iter + 1):
+        y = fill(nu)
+        s = y.sum(-1)
+        g = s - k
+        res = g.abs()
+        done = res <= eps
+        if (it % check_every == 0 or it == max_iter) and bool(done.all()):
+            return nu, y, res, True
+        if it == max_iter:
+            break
+        # g'(nu) = sum y (1 - y) = sum y - |y|^2. Rounding can make it <= 0 on saturated rows: the Newton
+        # step then leaves the bracket (or is NaN) and the safeguard bisects instead.
+        dg = s - torch.linalg.vector_norm(y, dim=-1).square()
+        lo = torch.where(g < 0, nu, lo)
+        hi = torch.where(g > 0, nu, hi)
+        step = nu - g / dg
+        inside = (step >= lo) & (step <= hi)  # False for NaN/inf steps too
+        new = torch.where(inside, step, 0.5 * (lo + hi))
+        nu = torch.where(done, nu, new)
+    return nu, y, res, False
+
+
+def _lml_forward(x: Tensor, k: float, tau: float, eps: float | None, max_iter: int) -> Tensor:
+    """Solve the projection (no autograd). ``x`` is ``... x N``; returns ``y`` with the dtype of ``x``."""
+    n = x.shape[-1]
+    if k >= n or x.numel() == 0:
+        return torch.ones_like(x)
+    f64 = torch.float64
+    # Order statistics x_(j) >= x_(j+1) (j-th and (j+1)-th largest) with j = floor(k); 1 <= j < n.
+    j = math.floor(k)
+    if j + 1 <= n - j + 1:
+        top = torch.topk(x, j + 1, dim=-1, sorted=False).values  # the j+1 largest
+        pair = torch.topk(top, 2, dim=-1, largest=False).values  # [x_(j+1), x_(j)]
+        x_j, x_j1 = pair[..., 1], pair[..., 0]
+    else:
+        bottom = torch.topk(x, n - j + 1, dim=-1, largest=False, sorted=False).values  # the n-j+1 smallest
+        pair = torch.topk(bottom, 2, dim=-1).values  # [x_(j), x_(j+1)]
+        x_j, x_j1 = pair[..., 0], pair[..., 1]
+    centre = x_j.to(f64)
+    # Centred scores z = (x - x_(j)) / tau (float64; the subtraction is exact for float32 x), so z_(j) = 0 and
+    # nu stays O(log n + gap): float64 resolves it finely even when |x / tau| is huge.
+    z = x.to(f64, copy=True).sub_(centre.unsqueeze(-1))
+    if tau != 1.0:
+        z.div_(tau)
+    gap = (centre - x_j1.to(f64)) / tau  # z_(j) - z_(j+1) >= 0
+    # Bracket (docs/lml.md): g(lo) <= 0 <= g(hi) for every n.
+    lo = torch.full_like(gap, math.log((k - j + 1) / (n - k)))
+    hi = gap + math.log(k / (j + 1 - k))
+    nu = 0.5 * (lo + hi)
+    check_every = 1 if x.device.type == "cpu" else _CHECK_EVERY_ACCELERATOR
+    buf = torch.empty_like(z)
+
+    def fill64(nu_: Tensor) -> Tensor:
+        return torch.add(z, nu_.unsqueeze(-1), out=buf).sigmoid_()
+
+    if x.dtype == f64:
+        tol = 1e-9 if eps is None else eps
+    else:
+        tol = 1e-6 if eps is None else eps
+        if x.numel() >= _FLOAT32_MIN_NUMEL:
+            # Cheap float32 warm-up straight from x: y = sigmoid(x / tau + (nu - x_(j) / tau)). It only has
+            # to get close; the float64 finish below starts from the exact bracket [lo, hi] again.
+            buf32 = torch.empty(x.shape, dtype=torch.float32, device=x.device)
+            offset = centre / tau
+
+            def fill32(nu_: Tensor) -> Tensor:
+                shift = (nu_.to(f64) - offset).to(torch.float32).unsqueeze(-1)
+                return torch.add(shift, x, alpha=1.0 / tau, out=buf32).sigmoid_()
+
+            nu32, _, _, _ = _newton(fill32, k, nu.float(), lo.float(), hi.float(), max(tol, 1e-3),
+                                    _FLOAT32_STEPS, check_every)
+            nu = torch.minimum(torch.maximum(nu32.to(f64), lo), hi)
+    nu, y, res, ok = _newton(fill64, k, nu, lo, hi, tol, max_iter, check_every)
+    if not ok:
+        warnings.warn(
+            f"lml: the solve for nu stopped after max_iter={max_iter} iterations with max |sum(y) - k| = "
+            f"{float(res.max()):.3g} > eps={tol:.3g}; the result may be slightly off. Increase max_iter or eps.",
+            RuntimeWarning,
+            stacklevel=5,
+        )
+    if x.dtype == f64:
+        return y
+    out = buf32.copy_(y) if x.dtype == torch.float32 and x.numel() >= _FLOAT32_MIN_NUMEL else y.to(x.dtype)
+    # Rounding to float32 can bias a row sum: entries within half an ulp of 1 round up to exactly 1 (k close
+    # to n, n large). A few Newton steps on the sum of the *rounded* output (a monotone staircase) remove it.
+    for _ in range(_ROUNDING_STEPS):
+        r = k - out.sum(-1, dtype=f64)
+        fix = r.abs() > tol
+        if not bool(fix.any()):
+            break
+        dg = y.sum(-1) - torch.linalg.vector_norm(y, dim=-1).square()
+        step = torch.minimum(torch.maximum(nu + r / dg, lo), hi)
+        nu = torch.where(fix & (dg > 0), step, nu)
+        out.copy_(fill64(nu))
+    return out
+
+
+def _lml_vjp(y: Tensor, grad_y: Tensor, tau: float) -> Tensor:
+    """Vector-Jacobian product of the projection, ``... x N``.
+
+    With ``h = y (1 - y)``: ``dx = h * (g - (h . g) / sum(h)) / tau``; rows with ``sum(h) = 0``
+    (saturated, or ``k >= n``) get a zero gradient instead of NaN.
+    """
+    h = y * (1 - y)
+    h_sum = h.sum(-1, keepdim=True)
+    hg = (h * grad_y).sum(-1, keepdim=True)
+    # hg is 0 wherever h_sum is 0 (h >= 0), so a safe denominator of 1 gives a zero correction there.
+    coef = hg / torch.where(h_sum > 0, h_sum, torch.ones_like(h_sum))
+    grad_x = h * (grad_y - coef)
+    return grad_x / tau if tau != 1.0 else grad_x
+
+
+class _LMLFunction(torch.autograd.Function):
+    """The projection as an autograd function with the implicit-differentiation backward."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor, k: float, tau: float, eps: float | None, max_iter: int) -> Tensor:  # type: ignore[override]
+        y = _lml_forward(x.detach(), k, tau, eps, max_iter)
+        ctx.save_for_backward(y)
+        ctx.tau = tau
+        return y
+
+    @staticmethod
+    def backward(ctx, grad_y: Tensor) -> tuple[Tensor | None, None, None, None, None]:  # type: ignore[override]
+        (y,) = ctx.saved_tensors
+        grad_x = _lml_vjp(y, grad_y, ctx.tau) if ctx.needs_input_grad[0] else None
+        return grad_x, None, None, None, None
+
+
+def lml(x: Tensor, k: int | float, tau: float = 1.0, *, eps: float | None = None, max_iter: int = 100) -> Tensor:
+    """Project every row of ``x`` (its last dimension) onto ``{0 < y < 1, sum(y) = k}``.
+
+    ``y_i = sigmoid(x_i / tau + nu)`` with one ``nu`` per row chosen so that the row sums to ``k``:
+    a soft, differentiable top-``k`` indicator (hard top-``k`` as ``tau -> 0``, ``k / n`` everywhere
+    as ``tau -> inf``). The gradient is the closed form of implicit differentiation,
+    ``dx = h * (g - (h . g) / sum(h)) / tau`` with ``h = y (1 - y)``.
+
+    Edge cases: ``k >= n`` returns all ones with a zero gradient; a non-integer ``k >= 1`` is
+    allowed (the row sums to that real number); rows saturated in float32 (``h = 0`` everywhere)
+    get a zero gradient, not NaN. One host sync checks ``x`` for NaN/inf, and the solver checks
+    convergence every iteration on the CPU and every few iterations on an accelerator.
+
+    :param x: scores, ``... x N`` (any leading batch dimensions), floating point, finite; any device
+    :param k: target sum of each row (e.g. the number of elites), a real number ``>= 1``
+    :param tau: temperature ``> 0``; the projection is applied to ``x / tau``
+    :param eps: tolerance on ``|sum(y) - k|`` of the internal float64 solve; default ``1e-9`` for
+        float64 inputs and ``1e-6`` otherwise (a float32 output then sums to ``k`` within about
+        ``1e-6 + n * 1e-8``, from rounding the result to float32)
+    :param max_iter: most float64 iterations (float32 and half inputs first take up to 8 float32 steps);
+        a ``RuntimeWarning`` says so if the tolerance was not reached
+    :return: ``y``, same shape, dtype and device as ``x``, entries in ``[0, 1]`` (strictly inside
+        unless rounded), each row summing to ``min(k, N)``
+    :raises ValueError: for ``k < 1``, ``tau <= 0``, a NaN/inf entry in ``x``, a non-float ``x``,
+        or a bad ``eps``/``max_iter``
+    """
+    _check_inputs(x, k, tau, eps, max_iter)
+    return _LMLFunction.apply(x, float(k), float(tau), None if eps is None else float(eps), int(max_iter))
+
+
+class LML(nn.Module):
+    """The LML projection as a module: ``LML(k, tau)(x) == lml(x, k, tau)`` over the last dimension.
+
+    :param k: target sum of each row, a real number ``>= 1``
+    :param tau: temperature ``> 0``
+    :param eps: tolerance on ``|sum(y) - k|`` (``None``: the dtype's default, see :func:`lml`)
+    :param max_iter: most float64 iterations of the solver
+    """
+
+    def __init__(self, k: int | float, tau: float = 1.0, *, eps: float | None = None, max_iter: int = 100) -> None:
+        super().__init__()
+        # Validate the scalar settings now, with a dummy finite row.
+        _check_inputs(torch.zeros(1), k, tau, eps, max_iter)
+        self.k = k
+        self.tau = tau
+        self.eps = eps
+        self.max_iter = max_iter
+
+    def forward(self, x: Tensor) -> Tensor:
+        """:param x: scores, ``... x N``
+        :return: the projection, ``... x N``
+        """
+        return lml(x, self.k, self.tau, eps=self.eps, max_iter=self.max_iter)
+
+    def extra_repr(self) -> str:
+        return f"k={self.k}, tau={self.tau}"
