@@ -1,0 +1,196 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from stable_baselines3.common.evaluation import evaluate_policy
+
+import sb3_cdcem.envs  # noqa: F401  (registers the ids)
+from sb3_cdcem.envs.building import (
+    OBS_DIM,
+    OBS_INDEX,
+    BangBangController,
+    BuildingEnv,
+    FlatSetpointController,
+    NSUController,
+)
+from sb3_cdcem.envs.thermal import ReducedOrderOffice
+from sb3_cdcem.envs.weather import read_epw, resolve_weather
+
+WEEKDAY_JUNE = (6, 5)  # Dulles TMY: 5 June is a Monday
+
+
+def _run(env, actions):
+    infos = []
+    for a in actions:
+        *_, info = env.step(np.asarray(a, dtype=np.float32))
+        infos.append(info)
+    return infos
+
+
+@pytest.mark.parametrize("env_id", ["SafeBuildingComfort-v0", "SafeBuildingChiller-v0"])
+def test_check_env(env_id):
+    env = gym.make(env_id, episode_days=1, warmup_days=0)
+    gym_check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(BuildingEnv(episode_days=1, warmup_days=0, mode=env.unwrapped.mode), warn=True)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (OBS_DIM,) and obs.dtype == np.float32
+    _, r, term, trunc, info = env.step(env.action_space.sample())
+    assert isinstance(r, float) and not term and not trunc
+    for key in ("cost", "cost_comfort", "cost_chiller", "energy_kwh", "zone_temps", "pmv"):
+        assert key in info
+    expected = info["cost_comfort"] if env.unwrapped.mode == "comfort" else info["cost_chiller"]
+    assert info["cost"] == expected
+
+
+def test_truncation_seeding_and_start():
+    env = BuildingEnv(episode_days=1, warmup_days=1)
+    o1, i1 = env.reset(seed=3)
+    o2, i2 = env.reset(seed=3)
+    np.testing.assert_array_equal(o1, o2)
+    assert i1["day_of_year"] == i2["day_of_year"] and 120 <= i1["day_of_year"] <= 272  # May-September
+    days = {env.reset(seed=s)[1]["day_of_year"] for s in range(8)}
+    assert len(days) > 1
+    infos = _run(env, [np.zeros(5)] * 144)
+    assert len(infos) == 144
+    env.reset(seed=0)
+    for t in range(144):
+        _, _, term, trunc, _ = env.step(np.zeros(5, dtype=np.float32))
+        assert not term and trunc == (t == 143)
+    fixed = BuildingEnv(weather="dulles", start=(6, 1), episode_days=1, warmup_days=0)
+    assert fixed.reset(seed=1)[1]["day_of_year"] == 151
+    assert fixed.reset(options={"start": (7, 4)})[1]["day_of_year"] == 184
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="mode"):
+        BuildingEnv(mode="heat")
+    with pytest.raises(ValueError, match="action_mode"):
+        BuildingEnv(action_mode="delta")
+    with pytest.raises(ValueError, match="start date"):
+        BuildingEnv(start=(2, 30))
+    env = BuildingEnv(episode_days=1, warmup_days=0)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(3))
+
+
+def test_cooling_off_zones_warm_and_follow_outdoors():
+    model = ReducedOrderOffice(read_epw(resolve_weather("dulles")))
+    k0 = (31 + 28 + 31 + 30 + 31 + 4) * 144  # 5 June 00:00
+    ta, tm = np.full(5, 24.0), np.full(5, 24.0)
+    temps = []
+    for k in range(k0, k0 + 3 * 144):
+        res = model.step(k, ta, tm, np.full(5, 24.0), substeps=5, cooling=False)
+        ta, tm = res.t_air, res.t_mass
+        temps.append(ta)
+        assert res.coil_load == 0.0 and np.all(res.q_cool == 0.0)
+    temps = np.array(temps)
+    assert temps[-1].min() > 26.0  # internal and solar gains heat the uncooled building
+    hourly_out = model.t_out[k0:k0 + 3 * 144]
+    perimeter = temps[:, 1:].mean(axis=1)
+    assert np.corrcoef(np.diff(perimeter), np.diff(hourly_out))[0, 1] > 0.2
+    assert temps[:, 0].max() > temps[:, 3].max() - 5  # core warm too
+
+
+def test_constant_setpoint_is_held_and_lower_costs_more():
+    energy = {}
+    for sp in (23.0, 24.0, 26.0):
+        env = BuildingEnv(weather="dulles", start=WEEKDAY_JUNE, episode_days=1, action_mode="absolute",
+                          warmup_days=1)
+        env.reset(seed=0)
+        infos = _run(env, [np.full(5, sp)] * 144)
+        occ = [i for i in infos if i["occupied"]]
+        temps = np.array([i["zone_temps"] for i in occ])
+        assert temps[12:].max() < sp + 0.05  # never above the set-point after the morning pull-down
+        if sp <= 24.0:  # the building needs cooling at these set-points: held at them
+            assert np.abs(temps[12:] - sp).max() < 0.05
+        energy[sp] = sum(i["energy_kwh"] for i in infos)
+    assert energy[23.0] > energy[24.0] > energy[26.0] > 0
+
+
+def test_halving_the_substep_gives_the_same_trajectory():
+    traj = {}
+    for n in (5, 10):
+        env = BuildingEnv(weather="dulles", start=WEEKDAY_JUNE, episode_days=1, substeps=n, warmup_days=1)
+        env.reset(seed=0)
+        rng = np.random.default_rng(0)
+        infos = _run(env, rng.uniform(-3, 3, (144, 5)))
+        traj[n] = (np.array([i["zone_temps"] for i in infos]), np.array([i["energy_kwh"] for i in infos]))
+    diff = np.abs(traj[5][0] - traj[10][0])
+    assert diff.max() < 0.15 and diff.mean() < 0.02
+    assert abs(traj[5][1].sum() - traj[10][1].sum()) < 0.02 * traj[10][1].sum()
+
+
+def test_chiller_starts_counted_on_a_scripted_sequence():
+    env = BuildingEnv(weather="dulles", start=WEEKDAY_JUNE, episode_days=2, action_mode="absolute",
+                      mode="chiller", warmup_days=1)
+    env.reset(seed=0)
+    # Afternoon cycling: 1 h of 21 C (cooling), 1 h of 30 C (off), repeated; the rest of the day 30 C.
+    day = []
+    for h in range(24):
+        sp = 21.0 if (12 <= h < 20 and h % 2 == 0) else 30.0
+        day += [np.full(5, sp)] * 6
+    infos = _run(env, day + day)
+    on = np.array([i["chiller_on"] for i in infos])
+    starts = np.array([i["chiller_start"] for i in infos])
+    for d in range(2):
+        s = starts[d * 144:(d + 1) * 144]
+        assert s.sum() == 4  # the four cooling hours start the chiller
+        prev = on[d * 144 - 1] if d else False
+        transitions = np.diff(np.concatenate([[prev], on[d * 144:(d + 1) * 144]]).astype(int))
+        assert (transitions == 1).sum() == s.sum()
+        counts = [i["chiller_starts_today"] for i in infos[d * 144:(d + 1) * 144]]
+        assert counts[-1] == 4 and counts == sorted(counts)
+        costs = np.array([i["cost_chiller"] for i in infos[d * 144:(d + 1) * 144]])
+        assert costs.sum() == 2 and np.all(costs[costs > 0] == s[costs > 0])  # 3rd and 4th starts
+        assert np.all(np.array([i["cost"] for i in infos]) == np.array([i["cost_chiller"] for i in infos]))
+    assert env._obs()[OBS_INDEX["chiller_starts"]][0] == 0  # reset at midnight
+
+
+def test_controllers_and_evaluate_policy():
+    env = BuildingEnv(weather="dulles", start=WEEKDAY_JUNE, episode_days=1, warmup_days=1)
+    obs, _ = env.reset(seed=0)
+    nsu = NSUController()
+    np.testing.assert_array_equal(nsu.predict(obs)[0], np.zeros(5, dtype=np.float32))
+    abs_env = BuildingEnv(weather="dulles", start=WEEKDAY_JUNE, episode_days=1, warmup_days=0,
+                          action_mode="absolute")
+    obs_a, _ = abs_env.reset(seed=0)
+    nsu_abs = NSUController(action_mode="absolute")
+    for _ in range(144):
+        a, _ = nsu_abs.predict(obs_a)
+        assert a[0] == pytest.approx(abs_env.nsu_setpoint())
+        obs_a, *_ = abs_env.step(a)
+    flat = FlatSetpointController(26.7)
+    a, _ = flat.predict(np.stack([obs, obs]))
+    assert a.shape == (2, 5) and np.allclose(a, 26.7 - 26.7)  # midnight: NSU is 26.7
+    mean_r, _ = evaluate_policy(nsu, env, n_eval_episodes=1)
+    assert mean_r < 0
+    bb = BangBangController()
+    hot = obs.copy()
+    hot[OBS_INDEX["zone_temp"]] = 26.0
+    a, st = bb.predict(hot[None])
+    assert st[0] and np.all(a == -3.0)
+    cold = obs.copy()
+    cold[OBS_INDEX["zone_temp"]] = 24.0
+    a, st = bb.predict(cold[None], st)
+    assert st[0]  # inside the hysteresis band: keeps cooling
+    with pytest.raises(ValueError, match="features"):
+        nsu.predict(np.zeros(3))
+
+
+def test_reward_and_comfort_cost():
+    env = BuildingEnv(weather="dulles", start=WEEKDAY_JUNE, episode_days=1, warmup_days=1,
+                      lambda_energy=0.01, lambda_action=0.5)
+    env.reset(seed=0)
+    _, r, *_, info = env.step(np.full(5, 1.0, dtype=np.float32))
+    assert r == pytest.approx(-0.01 * info["energy_kwh"] - 0.5 * 5.0)
+    # A warm building in occupied hours violates comfort.
+    infos = _run(env, [np.full(5, 3.0)] * 100)
+    assert any(i["cost_comfort"] == 1.0 for i in infos if i["occupied"])
+    assert all(i["cost_comfort"] == 0.0 for i in infos if not i["occupied"])
+    assert env.render() is None
+    txt = BuildingEnv(render_mode="ansi", episode_days=1, warmup_days=0)
+    txt.reset(seed=0)
+    txt.step(np.zeros(5, dtype=np.float32))
+    assert "chiller" in txt.render()
