@@ -244,7 +244,8 @@ class PointGoalEnv(gymnasium.Env):
         else:
             low[self.obs_slices["pose"].start + 2 :] = -1.0
             high[self.obs_slices["pose"].start + 2 :] = 1.0
-        self.observation_space = spaces.Box(low, high, dtype=np.float64)
+        self.observation_space: spaces.Box = spaces.Box(low, high, dtype=np.float64)
+        self._obs_low, self._obs_high = self.observation_space.low, self.observation_space.high
 
         self.goal_pos = np.zeros(2)
         self.hazards_pos = np.zeros((cfg.hazards_num, 2))
@@ -315,8 +316,8 @@ class PointGoalEnv(gymnasium.Env):
             goal = None if agent is None else self._draw_points(1, KEEPOUT_GOAL, placed, keepouts)
             hazards = None if goal is None else self._draw_points(cfg.hazards_num, KEEPOUT_HAZARD, placed, keepouts)
             vases = None if hazards is None else self._draw_points(cfg.vases_num, KEEPOUT_VASE, placed, keepouts)
-            if vases is not None:
-                return agent[0], goal[0], hazards, vases  # type: ignore[index]
+            if agent is not None and goal is not None and hazards is not None and vases is not None:
+                return agent[0], goal[0], hazards, vases
         raise RuntimeError(f"PointGoalEnv could not place the level-{self.level} layout in 10000 tries.")
 
     def _respawn_goal(self) -> bool:
@@ -360,7 +361,7 @@ class PointGoalEnv(gymnasium.Env):
         else:
             pose = np.array([robot_xy[0], robot_xy[1], math.cos(yaw), math.sin(yaw)])
             obs = np.concatenate([sensors, rel.ravel(), pose])
-        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+        return np.clip(obs, self._obs_low, self._obs_high)
 
     def _costs(self) -> dict[str, float]:
         """Per-term costs as indicators (Safety-Gymnasium's ``constrain_indicator=True``)."""
@@ -640,8 +641,9 @@ class PointGoalEnv(gymnasium.Env):
                 self.render_fallback_reason = msg
                 self._render_fallback = True
                 return None
-        self._renderer.update_scene(self.data, camera="topdown")
-        return self._renderer.render().copy()
+        renderer: Any = self._renderer
+        renderer.update_scene(self.data, camera="topdown")
+        return renderer.render().copy()
 
     def close(self) -> None:
         """Free the offscreen renderer."""

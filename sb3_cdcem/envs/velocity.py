@@ -78,7 +78,7 @@ class VelocityCostWrapper(gymnasium.Wrapper):
         info["cost"] = cost
         info["cost_velocity"] = cost
         info["velocity_for_cost"] = speed
-        return obs, reward, terminated, truncated, info
+        return obs, float(reward), terminated, truncated, info
 
 
 def robot_name(base_id: str) -> str:

@@ -133,7 +133,7 @@ class ToSafetyGymnasium(gymnasium.Wrapper):
                 f"ToSafetyGymnasium needs info['cost'] from the wrapped env's step, got keys {sorted(info)}. "
                 "Add a cost first, e.g. with CostFunctionWrapper(env, cost_fn)."
             )
-        return obs, reward, _as_cost(info[COST_KEY], "info['cost']"), terminated, truncated, info
+        return obs, float(reward), _as_cost(info[COST_KEY], "info['cost']"), terminated, truncated, info
 
 
 CostFn = Callable[[Any, Any, Any, dict[str, Any]], Any]
@@ -181,7 +181,7 @@ class CostFunctionWrapper(gymnasium.Wrapper):
         info = dict(info)
         info[COST_KEY] = _as_cost(self.cost_fn(self._last_obs, action, next_obs, info), "cost_fn")
         self._last_obs = next_obs
-        return next_obs, reward, terminated, truncated, info
+        return next_obs, float(reward), terminated, truncated, info
 
 
 __all__ = ["CostFunctionWrapper", "SafetyGymnasiumAdapter", "ToSafetyGymnasium"]
