@@ -1,0 +1,502 @@
+"""The shared base of the model-based algorithms ``MPCCDCEM`` and ``MPCCEM``.
+
+Algorithm 1 of the paper: seed the replay buffer with random steps, then act with the planner; every
+``update_interval`` steps fit the dynamics ensemble (and the learned cost and reward models), then take
+decoder steps through the differentiable planner on replay states.
+"""
+
+from __future__ import annotations
+
+import io
+import pathlib
+import sys
+import time
+from collections import deque
+from typing import Any, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm, maybe_make_env
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import safe_mean
+from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
+
+from sb3_cdcem.common.buffers import CostReplayBuffer
+from sb3_cdcem.common.cem import CEMConfig
+from sb3_cdcem.common.models import _env_function
+from sb3_cdcem.common.mpc_policy import MPCPolicy, TorchFn
+from sb3_cdcem.common.safety import check_box_action_space, check_finite_observation, costs_from_infos
+
+SelfBaseMPC = TypeVar("SelfBaseMPC", bound="BaseMPC")
+
+
+class BaseMPC(BaseAlgorithm):
+    """Model-predictive control with a learned PETS-style ensemble and a (constrained, differentiable) CEM.
+
+    :param policy: ``"MlpPolicy"`` (or the policy class)
+    :param env: the environment (gymnasium env, VecEnv or registered id); it must give ``info["cost"]``
+    :param learning_rate: learning rate of the decoder (constant or schedule); the paper uses 1e-4
+    :param n_samples: planner samples per iteration (N)
+    :param n_elites: planner elites (k)
+    :param n_iterations: planner iterations (M)
+    :param kappa: LML temperature of the soft elites; ``None`` for the hard top-k of plain CEM
+    :param alpha: weight of the reward opinion in CDCEM's pool (1 ignores the constraint, 0 the reward)
+    :param constraint_mode: ``"soft"`` (CDCEM pool), ``"hard"`` (the CCE/RCE elite rule) or ``"none"``
+    :param cost_threshold: a planned trajectory is feasible when its planned cost is at most this
+    :param momentum: momentum of the planner's Gaussian refit
+    :param horizon: planning horizon H
+    :param latent_horizon: latent horizon H_l of the decoder, or None to plan actions directly
+    :param init_std: initial std of the planner's Gaussian (latent units, or half action ranges)
+    :param warm_start: ``"shift"``, ``"keep"`` or ``"none"`` (how the last plan starts the next)
+    :param ensemble_size: members of the dynamics ensemble
+    :param n_model_elites: ensemble members kept for planning (best validation MSE)
+    :param n_particles: particles per planner sample in model rollouts
+    :param propagation: trajectory sampling: ``"tsinf"``, ``"ts1"`` or ``"expectation"``
+    :param cost_aggregation: ``"mean"`` over particles, or ``"max"`` (worst case, as RCE)
+    :param gamma: discount of the planned return
+    :param buffer_size: replay buffer size
+    :param learning_starts: random steps before the planner acts (the seed data of Algorithm 1)
+    :param update_interval: environment steps between two model (and decoder) updates
+    :param dynamics_epochs: epochs of ensemble fitting per update (the paper: 50)
+    :param dynamics_batch_size: minibatch size of ensemble fitting (the paper: 512)
+    :param dynamics_lr: Adam learning rate of the ensemble
+    :param cost_epochs: epochs of cost-model fitting per update
+    :param reward_epochs: epochs of reward-model fitting per update
+    :param model_batch_size: minibatch size of cost and reward model fitting
+    :param cost_lr: Adam learning rate of the cost model (the paper: 1e-3)
+    :param reward_lr: Adam learning rate of the reward model
+    :param decoder_gradient_steps: decoder steps per update (0 disables decoder training)
+    :param decoder_batch_size: replay states per decoder step
+    :param decoder_n_samples: planner samples per iteration during decoder steps
+    :param decoder_n_elites: planner elites during decoder steps
+    :param decoder_kappa: LML temperature during decoder steps (must be > 0: the planner must be differentiable)
+    :param decoder_cost_weight: weight of the planned cost in the decoder's objective
+        ``J = planned return - decoder_cost_weight * planned cost``
+    :param max_grad_norm: gradient-norm clip of the decoder steps
+    :param reward_fn: known reward ``fn(obs, action, next_obs)`` on torch tensors, instead of a learned model
+    :param cost_fn: known per-step cost ``fn(obs, action, next_obs)`` on torch tensors, instead of a learned model
+    :param use_env_functions: use the environment's ``torch_reward`` / ``torch_cost`` when it offers them
+    :param stats_window_size: window of the episode statistics
+    :param tensorboard_log: TensorBoard log folder
+    :param policy_kwargs: extra keywords of the policy (hidden sizes of the models)
+    :param verbose: 0 silent, 1 info, 2 debug
+    :param seed: random seed
+    :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
+    :param _init_setup_model: build the networks at construction
+    """
+
+    policy_aliases: dict[str, type[MPCPolicy]] = {"MlpPolicy": MPCPolicy}
+    policy: MPCPolicy
+    replay_buffer: CostReplayBuffer
+
+    def __init__(
+        self,
+        policy: str | type[MPCPolicy],
+        env: GymEnv | str | None,
+        learning_rate: float | Schedule = 1e-4,
+        n_samples: int = 500,
+        n_elites: int = 50,
+        n_iterations: int = 5,
+        kappa: float | None = 1.0,
+        alpha: float = 0.5,
+        constraint_mode: str = "soft",
+        cost_threshold: float = 0.1,
+        momentum: float = 0.1,
+        horizon: int = 24,
+        latent_horizon: int | None = 4,
+        init_std: float = 0.5,
+        warm_start: str = "shift",
+        ensemble_size: int = 7,
+        n_model_elites: int = 5,
+        n_particles: int = 5,
+        propagation: str = "tsinf",
+        cost_aggregation: str = "mean",
+        gamma: float = 0.99,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 1000,
+        update_interval: int = 500,
+        dynamics_epochs: int = 50,
+        dynamics_batch_size: int = 512,
+        dynamics_lr: float = 1e-3,
+        cost_epochs: int = 20,
+        reward_epochs: int = 20,
+        model_batch_size: int = 256,
+        cost_lr: float = 1e-3,
+        reward_lr: float = 1e-3,
+        decoder_gradient_steps: int = 10,
+        decoder_batch_size: int = 16,
+        decoder_n_samples: int = 100,
+        decoder_n_elites: int = 10,
+        decoder_kappa: float = 1.0,
+        decoder_cost_weight: float = 1.0,
+        max_grad_norm: float = 1.0,
+        reward_fn: TorchFn | None = None,
+        cost_fn: TorchFn | None = None,
+        use_env_functions: bool = True,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        if env is not None:
+            env = maybe_make_env(env, verbose)
+            self._check_spaces(env.observation_space, env.action_space)
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            support_multi_env=True,
+            seed=seed,
+        )
+        self.planner = CEMConfig(
+            n_samples=n_samples, n_elites=n_elites, n_iterations=n_iterations, kappa=kappa, alpha=alpha,
+            constraint_mode=constraint_mode, cost_threshold=cost_threshold, momentum=momentum,
+        )
+        self.decoder_planner = CEMConfig(
+            n_samples=decoder_n_samples, n_elites=decoder_n_elites, n_iterations=n_iterations, kappa=decoder_kappa,
+            alpha=alpha, constraint_mode=constraint_mode, cost_threshold=cost_threshold, momentum=momentum,
+        )
+        if decoder_gradient_steps > 0 and latent_horizon is not None and not decoder_kappa:
+            raise ValueError(
+                "decoder_kappa must be > 0: decoder steps differentiate through the planner's soft elites."
+            )
+        self.horizon = horizon
+        self.latent_horizon = latent_horizon
+        self.init_std = init_std
+        self.warm_start = warm_start
+        self.ensemble_size = ensemble_size
+        self.n_model_elites = n_model_elites
+        self.n_particles = n_particles
+        self.propagation = propagation
+        self.cost_aggregation = cost_aggregation
+        self.gamma = gamma
+        self.buffer_size = buffer_size
+        self.learning_starts = learning_starts
+        self.update_interval = update_interval
+        self.dynamics_epochs = dynamics_epochs
+        self.dynamics_batch_size = dynamics_batch_size
+        self.dynamics_lr = dynamics_lr
+        self.cost_epochs = cost_epochs
+        self.reward_epochs = reward_epochs
+        self.model_batch_size = model_batch_size
+        self.cost_lr = cost_lr
+        self.reward_lr = reward_lr
+        self.decoder_gradient_steps = decoder_gradient_steps
+        self.decoder_batch_size = decoder_batch_size
+        self.decoder_cost_weight = decoder_cost_weight
+        self.max_grad_norm = max_grad_norm
+        self.reward_fn = reward_fn
+        self.cost_fn = cost_fn
+        self.use_env_functions = use_env_functions
+        # Whether the reward / cost are learned; fixed at the first setup and saved with the model.
+        self._learn_reward: bool | None = None
+        self._learn_cost: bool | None = None
+        if self.env is not None:
+            self._validate()
+        if _init_setup_model:
+            self._setup_model()
+
+    # ----------------------------------------------------------------------------------------------
+    @classmethod
+    def _check_spaces(cls, observation_space: spaces.Space, action_space: spaces.Space) -> None:
+        """Raise a ``ValueError`` for spaces the models cannot handle."""
+        name = cls.__name__
+        check_box_action_space(action_space, name)
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+            raise ValueError(
+                f"{name} models flat vector observations (a 1-D gymnasium.spaces.Box), got {observation_space}. "
+                "Flatten the observation (gymnasium.wrappers.FlattenObservation) or use a feature vector."
+            )
+
+    def _validate(self) -> None:
+        """Check the settings and spaces; each problem is a ``ValueError`` that says how to fix it."""
+        name = type(self).__name__
+        self._check_spaces(self.observation_space, self.action_space)
+        if self.env is not None and unwrap_vec_normalize(self.env) is not None:
+            raise ValueError(
+                f"{name} normalises model inputs itself and plans with reward/cost functions of raw observations: "
+                "remove the VecNormalize wrapper."
+            )
+        if self.update_interval < 1:
+            raise ValueError(f"update_interval must be >= 1, got {self.update_interval}.")
+        if self.learning_starts < 0:
+            raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts}.")
+        if self.n_particles < 1:
+            raise ValueError(f"n_particles must be >= 1, got {self.n_particles}.")
+        if self.propagation == "tsinf" and self.n_particles % self.n_model_elites != 0:
+            raise ValueError(
+                f"With propagation='tsinf', n_particles ({self.n_particles}) must be a multiple of n_model_elites "
+                f"({self.n_model_elites}), so that each particle keeps one ensemble member."
+            )
+        if self.n_model_elites > self.ensemble_size:
+            raise ValueError(
+                f"n_model_elites ({self.n_model_elites}) must not exceed ensemble_size ({self.ensemble_size})."
+            )
+
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self.replay_buffer = CostReplayBuffer(
+            self.buffer_size, self.observation_space, self.action_space, device=self.device, n_envs=self.n_envs,
+            handle_timeout_termination=True,
+        )
+        reward_fn, cost_fn = self._resolve_functions(self.env)
+        if self._learn_reward is None or self._learn_cost is None:
+            self._learn_reward, self._learn_cost = reward_fn is None, cost_fn is None
+        kwargs = dict(
+            planner=self.planner, horizon=self.horizon, latent_horizon=self.latent_horizon,
+            ensemble_size=self.ensemble_size, n_model_elites=self.n_model_elites, dynamics_lr=self.dynamics_lr,
+            cost_lr=self.cost_lr, reward_lr=self.reward_lr,
+            learn_cost=self._learn_cost, learn_reward=self._learn_reward,
+            n_particles=self.n_particles, propagation=self.propagation, cost_aggregation=self.cost_aggregation,
+            gamma=self.gamma, init_std=self.init_std, warm_start=self.warm_start,
+        )
+        kwargs.update(self.policy_kwargs)
+        self.policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **kwargs)
+        self.policy = self.policy.to(self.device)
+        self.policy.seed = 0 if self.seed is None else int(self.seed)
+        self.policy.set_functions(None if self._learn_reward else reward_fn, None if self._learn_cost else cost_fn)
+        self._episode_costs = np.zeros(self.n_envs, dtype=np.float64)
+        self.ep_cost_buffer: deque[float] = deque(maxlen=self._stats_window_size)
+        self.total_violations = 0
+        self._steps_since_update = 0
+        self._plans: np.ndarray | None = None
+        self._plan_times: deque[float] = deque(maxlen=100)
+        self._feasible: deque[float] = deque(maxlen=100)
+
+    def _resolve_functions(self, env: VecEnv | None) -> tuple[TorchFn | None, TorchFn | None]:
+        """Known reward and cost functions: the user's keywords first, then the env's ``torch_*`` methods."""
+        found: list[TorchFn | None] = []
+        for user_fn, attr in ((self.reward_fn, "torch_reward"), (self.cost_fn, "torch_cost")):
+            if user_fn is not None and not callable(user_fn):
+                raise ValueError(f"{attr[6:]}_fn must be a callable fn(obs, action, next_obs), got {user_fn!r}.")
+            fn = user_fn if user_fn is not None else (_env_function(env, attr) if self.use_env_functions else None)
+            found.append(fn)
+        return found[0], found[1]
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """Set the environment (see SB3), and take its known reward/cost functions when it offers them."""
+        super().set_env(env, force_reset)
+        self._validate()
+        reward_fn, cost_fn = self._resolve_functions(self.env)
+        self.policy.set_functions(
+            reward_fn if self.policy.reward_model is None else None,
+            cost_fn if self.policy.cost_model is None else None,
+        )
+        self._episode_costs = np.zeros(self.n_envs, dtype=np.float64)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_plans", "_plan_times", "_feasible"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        names = ["policy", "policy.dynamics_optimizer"]
+        for opt in ("cost_optimizer", "reward_optimizer", "decoder_optimizer"):
+            if getattr(self.policy, opt) is not None:
+                names.append(f"policy.{opt}")
+        return names, []
+
+    def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """Save the replay buffer (with its costs) as a pickle file, as SB3's off-policy algorithms do.
+
+        :param path: file path or file-like object
+        """
+        save_to_pkl(path, self.replay_buffer, self.verbose)
+
+    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """Load a replay buffer saved by :meth:`save_replay_buffer` (to resume an interrupted run).
+
+        :param path: file path or file-like object
+        """
+        buffer = load_from_pkl(path, self.verbose)
+        if not isinstance(buffer, CostReplayBuffer):
+            raise ValueError(f"{path} holds a {type(buffer).__name__}, not a CostReplayBuffer saved by sb3-cdcem.")
+        buffer.device = self.device
+        self.replay_buffer = buffer
+
+    # ----------------------------------------------------------------------------------------------
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Plan actions with the planner (see :meth:`MPCPolicy.predict`); ``state`` carries the warm start."""
+        return self.policy.predict(observation, state, episode_start, deterministic)
+
+    def _sample_action(self) -> np.ndarray:
+        """Actions for the current observations: random during ``learning_starts``, else planned."""
+        assert self._last_obs is not None and self._last_episode_starts is not None
+        if self.num_timesteps < self.learning_starts:
+            return np.stack([self.action_space.sample() for _ in range(self.n_envs)])
+        start = time.perf_counter()
+        obs = th.as_tensor(self._last_obs, device=self.device, dtype=th.float32).reshape(self.n_envs, -1)
+        warm = None if self._plans is None else th.as_tensor(self._plans, device=self.device)
+        actions, plans = self.policy.act(obs, warm, self._last_episode_starts, deterministic=False)
+        self._plans = plans.cpu().numpy()
+        self._plan_times.append((time.perf_counter() - start) * 1000.0 / self.n_envs)
+        info = self.policy.last_info
+        if info is not None and info.feasible_fraction is not None:
+            self._feasible.append(float(info.feasible_fraction[:, -1].mean()))
+        assert isinstance(self.action_space, spaces.Box)
+        return np.clip(actions.cpu().numpy(), self.action_space.low, self.action_space.high)
+
+    def learn(
+        self: SelfBaseMPC,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "run",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfBaseMPC:
+        """Train: act, store transitions with their costs, and update the models every ``update_interval`` steps.
+
+        :param total_timesteps: environment steps to train for
+        :param callback: SB3 callback(s); ``on_step`` returning False stops training
+        :param log_interval: episodes between two log dumps
+        :param tb_log_name: name of the TensorBoard run
+        :param reset_num_timesteps: reset the step counter (False continues a run)
+        :param progress_bar: show a progress bar (tqdm and rich)
+        :return: the trained model
+        """
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        assert self.env is not None
+        if reset_num_timesteps:
+            self._episode_costs = np.zeros(self.n_envs, dtype=np.float64)
+            self.total_violations = 0
+        callback.on_training_start(locals(), globals())
+        while self.num_timesteps < total_timesteps:
+            if not self._collect_step(callback, log_interval):
+                break
+            if self.num_timesteps >= self.learning_starts and self._steps_since_update >= self.update_interval:
+                self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+                self.train()
+                self._steps_since_update = 0
+        callback.on_training_end()
+        return self
+
+    def _collect_step(self, callback: BaseCallback, log_interval: int) -> bool:
+        """One step of every env; returns False when a callback asks to stop."""
+        assert self.env is not None and self._last_obs is not None
+        check_finite_observation(np.asarray(self._last_obs), "the environment's reset/step")
+        actions = self._sample_action()
+        new_obs, rewards, dones, infos = self.env.step(actions)
+        costs = costs_from_infos(infos)
+        check_finite_observation(np.asarray(new_obs), "the environment's step")
+        self.num_timesteps += self.n_envs
+        self._steps_since_update += self.n_envs
+        callback.update_locals(locals())
+        if not callback.on_step():
+            return False
+        self._update_info_buffer(infos, dones)
+        self.total_violations += int(np.count_nonzero(costs > 0))
+        self._episode_costs += costs
+        next_obs = np.array(new_obs, copy=True)
+        for i, done in enumerate(dones):
+            if done and infos[i].get("terminal_observation") is not None:
+                next_obs[i] = infos[i]["terminal_observation"]
+        self.replay_buffer.add(np.asarray(self._last_obs), next_obs, actions, rewards, dones, infos)
+        self._last_obs = new_obs
+        self._last_episode_starts = dones
+        for i in np.flatnonzero(dones):
+            self.ep_cost_buffer.append(float(self._episode_costs[i]))
+            self._episode_costs[i] = 0.0
+            self._episode_num += 1
+            if log_interval is not None and self._episode_num % log_interval == 0:
+                self.dump_logs()
+        return True
+
+    # ----------------------------------------------------------------------------------------------
+    def train(self) -> None:
+        """Fit the dynamics, cost and reward models on the replay buffer, then take decoder steps."""
+        policy = self.policy
+        policy.set_training_mode(True)
+        data = self.replay_buffer.all_transitions()
+        gen = th.Generator(device=self.device).manual_seed(int(self.num_timesteps) + policy.seed)
+        stats = policy.dynamics.fit(
+            data.observations, data.actions, data.next_observations, epochs=self.dynamics_epochs,
+            batch_size=self.dynamics_batch_size, optimizer=policy.dynamics_optimizer, generator=gen,
+        )
+        self.logger.record("train/dynamics_loss", stats["train_loss"])
+        self.logger.record("train/dynamics_val_mse", stats["val_mse"])
+        if policy.cost_model is not None and policy.cost_optimizer is not None:
+            cstats = policy.cost_model.fit(
+                data.next_observations, data.costs, epochs=self.cost_epochs, batch_size=self.model_batch_size,
+                optimizer=policy.cost_optimizer, generator=gen,
+            )
+            self.logger.record("train/cost_model_loss", cstats["cost_model_loss"])
+            self.logger.record("train/cost_model_accuracy", cstats["cost_model_accuracy"])
+        if policy.reward_model is not None and policy.reward_optimizer is not None:
+            rstats = policy.reward_model.fit(
+                data.observations, data.actions, data.next_observations, data.rewards, epochs=self.reward_epochs,
+                batch_size=self.model_batch_size, optimizer=policy.reward_optimizer, generator=gen,
+            )
+            self.logger.record("train/reward_model_loss", rstats["reward_model_loss"])
+        if policy.has_decoder and self.decoder_gradient_steps > 0:
+            self._train_decoder(gen)
+        self._n_updates += 1
+        self.logger.record("train/n_updates", self._n_updates)
+        policy.set_training_mode(False)
+
+    def _train_decoder(self, generator: th.Generator) -> None:
+        """Decoder steps: solve ``z_hat`` with the differentiable planner and ascend the planned objective."""
+        policy = self.policy
+        assert policy.decoder_optimizer is not None
+        self._update_learning_rate(policy.decoder_optimizer)
+        frozen = [m for m in (policy.dynamics, policy.cost_model, policy.reward_model) if m is not None]
+        for module in frozen:
+            module.requires_grad_(False)
+        objectives = []
+        try:
+            for _ in range(self.decoder_gradient_steps):
+                obs = self.replay_buffer.sample(self.decoder_batch_size).observations.float()
+                z_hat, _ = policy.plan(obs, None, planner=self.decoder_planner, generator=generator)
+                ret, cost = policy.evaluate(obs, z_hat.unsqueeze(1), generator)  # B x 1 each
+                objective = (ret - self.decoder_cost_weight * cost).mean()
+                policy.decoder_optimizer.zero_grad()
+                (-objective).backward()
+                th.nn.utils.clip_grad_norm_(policy.decoder.parameters(), self.max_grad_norm)
+                policy.decoder_optimizer.step()
+                objectives.append(objective.detach())
+        finally:
+            for module in frozen:
+                module.requires_grad_(True)
+        self.logger.record("train/decoder_objective", float(th.stack(objectives).mean()))
+
+    def dump_logs(self) -> None:
+        """Write the rollout, planner and time statistics to the logger."""
+        assert self.ep_info_buffer is not None
+        elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
+        fps = int((self.num_timesteps - self._num_timesteps_at_start) / elapsed)
+        self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
+        if len(self.ep_info_buffer) > 0:
+            self.logger.record("rollout/ep_rew_mean", safe_mean([ep["r"] for ep in self.ep_info_buffer]))
+            self.logger.record("rollout/ep_len_mean", safe_mean([ep["l"] for ep in self.ep_info_buffer]))
+        if len(self.ep_cost_buffer) > 0:
+            self.logger.record("rollout/ep_cost_mean", safe_mean(list(self.ep_cost_buffer)))
+        self.logger.record("rollout/violations", self.total_violations)
+        if self._feasible:
+            self.logger.record("planner/feasible_fraction", safe_mean(list(self._feasible)))
+        if self._plan_times:
+            self.logger.record("time/plan_ms", safe_mean(list(self._plan_times)))
+        self.logger.record("time/fps", fps)
+        self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.dump(step=self.num_timesteps)
+
+
+__all__ = ["BaseMPC"]

@@ -1,0 +1,333 @@
+"""The policy of the MPC algorithms: learned models, an action decoder, and the planner.
+
+``MPCPolicy`` holds every learned piece of an MPC agent (dynamics ensemble, constraint-cost model,
+reward model, action decoder and their optimizers) so that SB3's ``save``/``load`` store them
+together, and it plans with :func:`sb3_cdcem.common.cem.cem_optimize` in ``predict``.
+
+Shapes: ``B`` observations (one per env), ``N`` planner samples, ``H`` horizon, ``A`` action dim,
+``D`` decision dim (``H_l * A`` in the latent space, ``H * A`` in the full action space).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import Schedule
+from torch import nn
+
+from sb3_cdcem.common.cem import CEMConfig, CEMInfo, cem_optimize
+from sb3_cdcem.common.decoder import ActionDecoder, IdentityDecoder
+from sb3_cdcem.common.dynamics import ProbabilisticEnsemble
+from sb3_cdcem.common.models import CostModel, RewardModel
+from sb3_cdcem.common.rollout import model_rollout
+
+TorchFn = Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]
+"""``fn(obs ... x O, action ... x A, next_obs ... x O) -> ...``: a known reward or per-step cost."""
+
+WARM_STARTS = ("shift", "keep", "none")
+
+
+class MPCPolicy(BasePolicy):
+    """Models, decoder and planner of an MPC agent (``MlpPolicy`` of ``MPCCDCEM`` and ``MPCCEM``).
+
+    :param observation_space: a flat ``Box`` observation space
+    :param action_space: a bounded ``Box`` action space
+    :param lr_schedule: learning-rate schedule of the decoder (SB3's ``learning_rate``)
+    :param planner: settings of the planner used to act
+    :param horizon: planning horizon H (environment steps)
+    :param latent_horizon: latent horizon H_l; ``None`` plans in the full action space (no decoder)
+    :param ensemble_size: members of the dynamics ensemble
+    :param n_model_elites: members used for planning, chosen by validation error
+    :param dynamics_hidden: hidden sizes of each dynamics member
+    :param cost_hidden: hidden sizes of the constraint-cost classifier
+    :param reward_hidden: hidden sizes of the reward model
+    :param decoder_hidden: hidden sizes of the action decoder
+    :param dynamics_lr: Adam learning rate of the dynamics ensemble
+    :param cost_lr: Adam learning rate of the cost model
+    :param reward_lr: Adam learning rate of the reward model
+    :param learn_cost: build a learned cost model (False when a known cost function is used)
+    :param learn_reward: build a learned reward model (False when a known reward function is used)
+    :param n_particles: particles per planner sample in model rollouts
+    :param propagation: trajectory sampling of the rollouts: ``"ts1"``, ``"tsinf"`` or ``"expectation"``
+    :param cost_aggregation: ``"mean"`` over particles, or ``"max"`` (worst case, the RCE rule)
+    :param gamma: discount of the planned return
+    :param init_std: initial std of the planner's Gaussian (in latent or action units)
+    :param warm_start: ``"shift"`` the last plan by one step, ``"keep"`` it, or ``"none"``
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        planner: CEMConfig | None = None,
+        horizon: int = 24,
+        latent_horizon: int | None = 4,
+        ensemble_size: int = 7,
+        n_model_elites: int = 5,
+        dynamics_hidden: tuple[int, ...] = (64, 64, 64),
+        cost_hidden: tuple[int, ...] = (128, 128),
+        reward_hidden: tuple[int, ...] = (128, 128),
+        decoder_hidden: tuple[int, ...] = (256, 256),
+        dynamics_lr: float = 1e-3,
+        cost_lr: float = 1e-3,
+        reward_lr: float = 1e-3,
+        learn_cost: bool = True,
+        learn_reward: bool = True,
+        n_particles: int = 5,
+        propagation: str = "tsinf",
+        cost_aggregation: str = "mean",
+        gamma: float = 0.99,
+        init_std: float = 0.5,
+        warm_start: str = "shift",
+    ) -> None:
+        super().__init__(observation_space, action_space, squash_output=False)
+        assert isinstance(observation_space, spaces.Box) and isinstance(action_space, spaces.Box)
+        if horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon}.")
+        if latent_horizon is not None and not 1 <= latent_horizon <= horizon:
+            raise ValueError(f"latent_horizon must lie in [1, horizon={horizon}] or be None, got {latent_horizon}.")
+        if warm_start not in WARM_STARTS:
+            raise ValueError(f"warm_start must be one of {WARM_STARTS}, got {warm_start!r}.")
+        if init_std <= 0:
+            raise ValueError(f"init_std must be > 0, got {init_std}.")
+        self.planner = planner if planner is not None else CEMConfig()
+        self.horizon = horizon
+        self.latent_horizon = latent_horizon
+        self.n_particles = n_particles
+        self.propagation = propagation
+        self.cost_aggregation = cost_aggregation
+        self.gamma = gamma
+        self.init_std = init_std
+        self.warm_start = warm_start
+        self._init_kwargs = dict(
+            horizon=horizon, latent_horizon=latent_horizon, ensemble_size=ensemble_size, n_model_elites=n_model_elites,
+            dynamics_hidden=dynamics_hidden, cost_hidden=cost_hidden, reward_hidden=reward_hidden,
+            decoder_hidden=decoder_hidden, dynamics_lr=dynamics_lr, cost_lr=cost_lr, reward_lr=reward_lr,
+            learn_cost=learn_cost, learn_reward=learn_reward, n_particles=n_particles, propagation=propagation,
+            cost_aggregation=cost_aggregation, gamma=gamma, init_std=init_std, warm_start=warm_start,
+        )
+        obs_dim = int(np.prod(observation_space.shape))
+        act_dim = int(np.prod(action_space.shape))
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.dynamics = ProbabilisticEnsemble(
+            obs_dim, act_dim, ensemble_size=ensemble_size, n_elites=n_model_elites, hidden_sizes=dynamics_hidden
+        )
+        self.cost_model = CostModel(obs_dim, hidden_sizes=cost_hidden) if learn_cost else None
+        self.reward_model = RewardModel(obs_dim, act_dim, hidden_sizes=reward_hidden) if learn_reward else None
+        low, high = action_space.low.reshape(-1), action_space.high.reshape(-1)
+        self.decoder: nn.Module
+        if latent_horizon is None:
+            self.decoder = IdentityDecoder(None, act_dim, horizon, low, high)
+            self.register_buffer("latent_low", th.as_tensor(np.tile(low, horizon), dtype=th.float32))
+            self.register_buffer("latent_high", th.as_tensor(np.tile(high, horizon), dtype=th.float32))
+            scale = th.as_tensor(np.tile((high - low) / 2.0, horizon), dtype=th.float32)
+            self.register_buffer("latent_centre", th.as_tensor(np.tile((high + low) / 2.0, horizon), dtype=th.float32))
+        else:
+            self.decoder = ActionDecoder(latent_horizon, act_dim, horizon, low, high, hidden_sizes=decoder_hidden)
+            dim = latent_horizon * act_dim
+            self.register_buffer("latent_low", -th.ones(dim))
+            self.register_buffer("latent_high", th.ones(dim))
+            scale = th.ones(dim)
+            self.register_buffer("latent_centre", th.zeros(dim))
+        self.register_buffer("latent_init_std", init_std * scale)
+        self.dynamics_optimizer = th.optim.Adam(self.dynamics.parameters(), lr=dynamics_lr)
+        self.cost_optimizer = th.optim.Adam(self.cost_model.parameters(), lr=cost_lr) if self.cost_model else None
+        self.reward_optimizer = (
+            th.optim.Adam(self.reward_model.parameters(), lr=reward_lr) if self.reward_model else None
+        )
+        decoder_params = list(self.decoder.parameters())
+        self.decoder_optimizer = th.optim.Adam(decoder_params, lr=lr_schedule(1)) if decoder_params else None
+        self.reward_fn: TorchFn | None = None
+        self.cost_fn: TorchFn | None = None
+        self.seed = 0
+        self._generator: th.Generator | None = None
+        self._last_plan: th.Tensor | None = None
+        self.last_info: CEMInfo | None = None
+
+    # ----------------------------------------------------------------------------------------------
+    @property
+    def latent_dim(self) -> int:
+        """Dimension D of the planner's decision variable."""
+        return int(self.latent_low.numel())
+
+    @property
+    def has_decoder(self) -> bool:
+        """Whether plans go through a learned decoder (MPC-CDCEM) or not (MPC-CEM)."""
+        return self.decoder_optimizer is not None
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(self._init_kwargs)
+        data["planner"] = CEMConfig(**asdict(self.planner))
+        return data
+
+    def set_functions(self, reward_fn: TorchFn | None, cost_fn: TorchFn | None) -> None:
+        """Set the reward and per-step cost functions used in model rollouts.
+
+        :param reward_fn: known reward function, or None to use the learned reward model
+        :param cost_fn: known per-step cost function, or None to use the learned cost model
+
+        A model without a learned reward (or cost) model and without the function cannot plan; ``act``
+        raises then.
+        """
+        self.reward_fn, self.cost_fn = reward_fn, cost_fn
+
+    def _reward(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
+        if self.reward_fn is not None:
+            return self.reward_fn(obs, action, next_obs)
+        assert self.reward_model is not None
+        return self.reward_model(obs, action, next_obs)
+
+    def _cost(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
+        if self.cost_fn is not None:
+            return self.cost_fn(obs, action, next_obs)
+        assert self.cost_model is not None
+        return self.cost_model.probability(next_obs)
+
+    def generator(self) -> th.Generator:
+        """The planner's noise generator (on the policy's device), created on first use from ``seed``."""
+        if self._generator is None or self._generator.device != self.device:
+            self._generator = th.Generator(device=self.device).manual_seed(self.seed)
+        return self._generator
+
+    # ----------------------------------------------------------------------------------------------
+    def evaluate(
+        self, obs: th.Tensor, latent: th.Tensor, generator: th.Generator | None = None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Planned return and planned constraint cost of latent plans (the planner's objective).
+
+        :param obs: start observations ``B x O``
+        :param latent: latent plans ``B x N x D``
+        :param generator: noise generator of the rollouts (default: the policy's)
+        :return: planned return ``B x N`` and planned cost ``B x N``
+        """
+        actions = self.decoder(latent)  # B x N x H x A
+        return model_rollout(
+            self.dynamics, obs, actions, self._reward, self._cost, gamma=self.gamma, n_particles=self.n_particles,
+            propagation=self.propagation, cost_aggregation=self.cost_aggregation,
+            generator=generator if generator is not None else self.generator(),
+        )
+
+    def plan(
+        self,
+        obs: th.Tensor,
+        mean: th.Tensor | None = None,
+        planner: CEMConfig | None = None,
+        generator: th.Generator | None = None,
+    ) -> tuple[th.Tensor, CEMInfo]:
+        """Solve for the latent plan from each observation (differentiable when gradients are enabled).
+
+        :param obs: observations ``B x O``
+        :param mean: initial means ``B x D`` (warm start), or None to start from the centre
+        :param planner: planner settings (default: the acting planner)
+        :param generator: noise generator (default: the policy's)
+        :return: latent plan means ``B x D`` and the planner's diagnostics
+        """
+        config = planner if planner is not None else self.planner
+        if mean is None:
+            mean = self.latent_centre.expand(obs.shape[0], -1)
+        std = self.latent_init_std.expand(obs.shape[0], -1)
+        gen = generator if generator is not None else self.generator()
+        result = cem_optimize(
+            lambda z: self.evaluate(obs, z, gen), mean, std, config, lower=self.latent_low, upper=self.latent_high,
+            maximize=True, generator=gen, return_info=True,
+        )
+        assert isinstance(result, tuple)
+        return result
+
+    def shift(self, plan: th.Tensor) -> th.Tensor:
+        """The warm start for the next step from the last plan ``B x D``."""
+        if self.warm_start == "none":
+            return self.latent_centre.expand_as(plan)
+        if self.warm_start == "keep" or self.has_decoder:
+            # A latent plan has no time axis to shift along: it is kept as it is.
+            return plan
+        a = self.act_dim
+        return th.cat([plan[:, a:], self.latent_centre[-a:].expand(plan.shape[0], -1)], dim=1)
+
+    def _predict(self, observation: th.Tensor, deterministic: bool = False) -> th.Tensor:
+        actions, _ = self.act(observation, None, None, deterministic)
+        return actions
+
+    def act(
+        self,
+        obs: th.Tensor,
+        warm: th.Tensor | None,
+        episode_start: np.ndarray | None,
+        deterministic: bool,
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Plan from observations and return the first actions and the plans.
+
+        :param obs: observations ``B x O``
+        :param warm: previous plans ``B x D`` or None
+        :param episode_start: boolean array ``B``: where True the warm start is reset
+        :param deterministic: re-seed the planner's noise so that the action is a function of the inputs
+        :return: actions ``B x A`` and plans ``B x D``
+        """
+        if not bool(th.isfinite(obs).all()):
+            raise ValueError(
+                "Non-finite observation (NaN or inf) passed to predict(). Check the environment, or wrap it with "
+                "stable_baselines3.common.vec_env.VecCheckNan to find the step that produces it."
+            )
+        if (self.reward_fn is None and self.reward_model is None) or (self.cost_fn is None and self.cost_model is None):
+            raise ValueError(
+                "This model plans with the environment's torch_reward/torch_cost functions, which are not saved "
+                "with it: load it with env=... (or call set_env) before predicting."
+            )
+        mean = None
+        if warm is not None:
+            mean = self.shift(warm)
+            if episode_start is not None and np.any(episode_start):
+                reset = th.as_tensor(np.asarray(episode_start, dtype=bool), device=self.device).unsqueeze(-1)
+                mean = th.where(reset, self.latent_centre.expand_as(mean), mean)
+        generator = th.Generator(device=self.device).manual_seed(self.seed) if deterministic else None
+        with th.no_grad():
+            plan, info = self.plan(obs, mean, generator=generator)
+            actions = self.decoder(plan.unsqueeze(1))[:, 0, 0]  # B x A
+        self.last_info = info
+        return actions, plan
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Plan an action for each observation (SB3's ``predict``).
+
+        The returned ``state`` is the plan, to pass back with the next observation (``evaluate_policy`` does):
+        it warm-starts the planner, and ``episode_start`` resets it. With ``state=None`` the policy warm-starts
+        from the plan of its previous call when the batch size matches.
+
+        :param observation: observation(s), ``O`` or ``B x O``
+        :param state: previous plans as returned by the last call, or None
+        :param episode_start: boolean array ``B`` marking the first step of an episode
+        :param deterministic: same action for the same observation, plan and seed
+        :return: actions (``A`` or ``B x A``, in the action space's bounds) and the new plans
+        """
+        self.set_training_mode(False)
+        obs_tensor, vectorized = self.obs_to_tensor(observation)
+        obs_tensor = obs_tensor.float().reshape(obs_tensor.shape[0], -1)
+        warm: th.Tensor | None = None
+        if state is not None:
+            warm = th.as_tensor(state[0], device=self.device, dtype=th.float32)
+        elif self._last_plan is not None and self._last_plan.shape[0] == obs_tensor.shape[0]:
+            warm = self._last_plan
+        if warm is not None and warm.shape != (obs_tensor.shape[0], self.latent_dim):
+            warm = None
+        actions, plan = self.act(obs_tensor, warm, episode_start, deterministic)
+        self._last_plan = plan
+        actions_np = actions.cpu().numpy().reshape((-1, *self.action_space.shape))
+        assert isinstance(self.action_space, spaces.Box)
+        actions_np = np.clip(actions_np, self.action_space.low, self.action_space.high)
+        if not vectorized:
+            actions_np = actions_np.squeeze(axis=0)
+        return actions_np, (plan.cpu().numpy(),)

@@ -1,0 +1,7 @@
+"""Policies of MPC-CDCEM: the models, the latent action decoder and the planner in one module."""
+
+from sb3_cdcem.common.mpc_policy import MPCPolicy
+
+MlpPolicy = MPCPolicy
+
+__all__ = ["MlpPolicy", "MPCPolicy"]

@@ -1,0 +1,81 @@
+"""Bad input to the MPC algorithms: a clear ValueError before any training."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from mpc_settings import TINY, TINY_CDCEM
+
+import sb3_cdcem.envs  # noqa: F401
+from sb3_cdcem import MPCCDCEM, MPCCEM
+
+
+class _Env(gym.Env):
+    def __init__(self, action_space=None, observation_space=None, cost=True, nan_at=None):
+        self.action_space = action_space or spaces.Box(-1, 1, (2,), np.float32)
+        self.observation_space = observation_space or spaces.Box(-10, 10, (3,), np.float32)
+        self.cost, self.nan_at, self.t = cost, nan_at, 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self.observation_space.sample() * 0, {}
+
+    def step(self, action):
+        self.t += 1
+        obs = np.zeros(self.observation_space.shape, np.float32)
+        if self.nan_at is not None and self.t >= self.nan_at:
+            obs[0] = np.nan
+        info = {"cost": 0.0} if self.cost else {}
+        return obs, 0.0, False, self.t >= 20, info
+
+
+@pytest.mark.parametrize("algo, kwargs", [(MPCCDCEM, TINY_CDCEM), (MPCCEM, TINY)])
+@pytest.mark.parametrize("space", [spaces.Discrete(3), spaces.MultiDiscrete([2, 3])])
+def test_discrete_action_space(algo, kwargs, space) -> None:
+    with pytest.raises(ValueError, match="Box action space"):
+        algo("MlpPolicy", _Env(action_space=space), **kwargs)
+
+
+def test_unbounded_action_space() -> None:
+    with pytest.raises(ValueError, match="bounded"):
+        MPCCEM("MlpPolicy", _Env(action_space=spaces.Box(-np.inf, np.inf, (2,), np.float32)), **TINY)
+
+
+def test_image_observation_space() -> None:
+    with pytest.raises(ValueError, match="flat vector observations"):
+        MPCCEM("MlpPolicy", _Env(observation_space=spaces.Box(0, 255, (8, 8, 3), np.uint8)), **TINY)
+
+
+def test_missing_cost_signal_names_wrapper() -> None:
+    model = MPCCEM("MlpPolicy", _Env(cost=False), **TINY)
+    with pytest.raises(ValueError, match="SafetyGymnasiumAdapter|CostFunctionWrapper"):
+        model.learn(10)
+    assert model._n_updates == 0
+
+
+def test_nan_observation() -> None:
+    model = MPCCEM("MlpPolicy", _Env(nan_at=3), **TINY)
+    with pytest.raises(ValueError, match="Non-finite observation"):
+        model.learn(30)
+    assert model._n_updates == 0
+    with pytest.raises(ValueError, match="Non-finite observation"):
+        model.predict(np.full((1, 3), np.nan, dtype=np.float32))
+
+
+def test_elites_exceed_samples() -> None:
+    with pytest.raises(ValueError, match="n_elites"):
+        MPCCDCEM("MlpPolicy", "SafeHazardPoint-v0", **{**TINY_CDCEM, "n_samples": 10, "n_elites": 20})
+
+
+@pytest.mark.parametrize("alpha", [-0.1, 1.5])
+def test_alpha_outside_unit_interval(alpha: float) -> None:
+    with pytest.raises(ValueError, match="alpha"):
+        MPCCDCEM("MlpPolicy", "SafeHazardPoint-v0", alpha=alpha, **TINY_CDCEM)
+
+
+def test_tsinf_particles_must_divide() -> None:
+    with pytest.raises(ValueError, match="n_particles"):
+        MPCCDCEM("MlpPolicy", "SafeHazardPoint-v0", **{**TINY_CDCEM, "n_particles": 3})
