@@ -222,8 +222,8 @@ def test_module_matches_function() -> None:
         LML(k=4, tau=0.0)
 
 
-def test_float32_path_matches_float64() -> None:
-    # Large enough for the float32 warm-up; the float64 finish makes it agree with the float64 answer.
+def test_float32_and_half_match_float64() -> None:
+    # Both are solved in float64 internally, so they agree with the float64 answer up to the output rounding.
     x = _scores(64, 1000, scale=2.0, seed=16)
     torch.testing.assert_close(lml(x.float(), 100, 0.7).double(), lml(x, 100, 0.7), rtol=0, atol=1e-6)
     assert math.isclose(float(lml(x.half(), 100, 0.7).double().sum(-1).mean()), 100.0, abs_tol=0.5)

@@ -18,9 +18,9 @@ How it is computed (details in ``docs/lml.md``):
 * a bracket ``[nu_lo, nu_hi]`` from the ``k``-th and ``(k+1)``-th largest entries that is valid for
   every ``n`` (``nu_lo = -z_(k) - log(n - k)``, ``nu_hi = -z_(k+1) + log(k)`` for integer ``k``);
 * safeguarded Newton on ``g`` (bisection whenever a Newton step leaves the current bracket, which
-  shrinks after every evaluation), all rows at once; float32 (and half) inputs take a few cheap
-  float32 steps first and always finish in float64, so the row sums hit ``k`` to about ``1e-6``
-  before the result is cast back;
+  shrinks after every evaluation), all rows at once, always in float64 on scores centred at
+  ``x_(k)`` (float32 inputs are solved to ``|sum - k| <= 1e-6`` and cast back, with a correction
+  of the rounding bias where the cast would shift a sum by more than its noise);
 * the backward pass is the closed form of implicit differentiation, never autograd through the
   iterations.
 """
@@ -37,10 +37,6 @@ from torch import Tensor, nn
 
 __all__ = ["LML", "lml"]
 
-# Newton steps taken in float32 before the float64 finish (float32/half inputs only).
-_FLOAT32_STEPS = 8
-# Below this many elements the float32 warm-up does not pay for its extra operations.
-_FLOAT32_MIN_NUMEL = 1 << 15
 # Off the CPU, a convergence check is a host sync: check only every few iterations there.
 _CHECK_EVERY_ACCELERATOR = 3
 # Most corrections of the rounding bias of a float32 (or half) output.
@@ -68,7 +64,10 @@ def _check_inputs(x: Tensor, k: float, tau: float, eps: float | None, max_iter: 
                          "Leave it as None for the default (1e-9 for float64 inputs, 1e-6 otherwise).")
     if isinstance(max_iter, bool) or not isinstance(max_iter, numbers.Integral) or max_iter < 1:
         raise ValueError(f"lml: max_iter must be an integer >= 1, got {max_iter!r}. The default (100) is ample.")
-    if x.numel() > 0 and not math.isfinite(float(x.detach().abs().amax())):
+    # A sum is NaN/inf whenever an entry is (cheap, no temporary); only then look closer, since finite
+    # entries can overflow the sum too.
+    xd = x.detach()
+    if x.numel() > 0 and not math.isfinite(float(xd.sum())) and not bool(torch.isfinite(xd).all()):
         raise ValueError("lml: x contains NaN or infinite values; the projection needs finite scores. "
                          "Check the upstream computation, or replace them first, e.g. with "
                          "torch.nan_to_num(x, nan=0.0, posinf=1e4, neginf=-1e4).")
@@ -83,7 +82,7 @@ def _newton(
     eps: float,
     max_iter: int,
     check_every: int,
-) -> tuple[Tensor, Tensor, Tensor, bool]:
+) -> tuple[Tensor, Tensor, Tensor, Tensor, bool]:
     """Safeguarded Newton on ``g(nu) = sum(sigmoid(z + nu)) - k``, all rows at once.
 
     :param fill: ``fill(nu)`` writes ``sigmoid(z + nu)`` (``... x N``) into a reused buffer and returns it
@@ -94,7 +93,7 @@ def _newton(
     :param eps: stop once ``|g| <= eps`` on every row
     :param max_iter: most evaluations of ``g``
     :param check_every: test for convergence (a host sync off the CPU) every this many evaluations
-    :return: ``(nu, y, |g|, converged)``; ``y = fill(nu)`` (``... x N``) belongs to the returned ``nu``
+    :return: ``(nu, y, sum(y), |g|, converged)``; ``y = fill(nu)`` (``... x N``) belongs to the returned ``nu``
     """
     for it in range(1, max_iter + 1):
         y = fill(nu)
@@ -103,7 +102,7 @@ def _newton(
         res = g.abs()
         done = res <= eps
         if (it % check_every == 0 or it == max_iter) and bool(done.all()):
-            return nu, y, res, True
+            return nu, y, s, res, True
         if it == max_iter:
             break
         # g'(nu) = sum y (1 - y) = sum y - |y|^2. Rounding can make it <= 0 on saturated rows: the Newton
@@ -115,7 +114,32 @@ def _newton(
         inside = (step >= lo) & (step <= hi)  # False for NaN/inf steps too
         new = torch.where(inside, step, 0.5 * (lo + hi))
         nu = torch.where(done, nu, new)
-    return nu, y, res, False
+    return nu, y, s, res, False
+
+
+def _order_stats(x: Tensor, j: int) -> tuple[Tensor, Tensor]:
+    """The ``j``-th and ``(j+1)``-th largest entries of every row (``1 <= j < N``), each ``...``, ties counted."""
+    n = x.shape[-1]
+    if j + 1 <= n - j + 1:
+        top = torch.topk(x, j + 1, dim=-1, sorted=False).values  # the j+1 largest; x_(j+1) is their minimum
+        low = top.amin(-1, keepdim=True)
+        is_low = top == low
+        second = top.masked_fill(is_low, math.inf).amin(-1)
+        low = low.squeeze(-1)
+        return torch.where(is_low.sum(-1) >= 2, low, second), low
+    bottom = torch.topk(x, n - j + 1, dim=-1, largest=False, sorted=False).values  # x_(j) is their maximum
+    high = bottom.amax(-1, keepdim=True)
+    is_high = bottom == high
+    second = bottom.masked_fill(is_high, -math.inf).amax(-1)
+    high = high.squeeze(-1)
+    return high, torch.where(is_high.sum(-1) >= 2, high, second)
+
+
+def _centred(x: Tensor, centre: Tensor, tau: float, out: Tensor | None = None) -> Tensor:
+    """``(x - centre) / tau`` in float64, ``... x N`` (the subtraction is exact for float32 ``x``)."""
+    z = x.to(torch.float64, copy=True) if out is None else out.copy_(x)
+    z.sub_(centre.unsqueeze(-1))
+    return z.div_(tau) if tau != 1.0 else z
 
 
 def _lml_forward(x: Tensor, k: float, tau: float, eps: float | None, max_iter: int) -> Tensor:
@@ -124,22 +148,12 @@ def _lml_forward(x: Tensor, k: float, tau: float, eps: float | None, max_iter: i
     if k >= n or x.numel() == 0:
         return torch.ones_like(x)
     f64 = torch.float64
-    # Order statistics x_(j) >= x_(j+1) (j-th and (j+1)-th largest) with j = floor(k); 1 <= j < n.
-    j = math.floor(k)
-    if j + 1 <= n - j + 1:
-        top = torch.topk(x, j + 1, dim=-1, sorted=False).values  # the j+1 largest
-        pair = torch.topk(top, 2, dim=-1, largest=False).values  # [x_(j+1), x_(j)]
-        x_j, x_j1 = pair[..., 1], pair[..., 0]
-    else:
-        bottom = torch.topk(x, n - j + 1, dim=-1, largest=False, sorted=False).values  # the n-j+1 smallest
-        pair = torch.topk(bottom, 2, dim=-1).values  # [x_(j), x_(j+1)]
-        x_j, x_j1 = pair[..., 0], pair[..., 1]
+    j = math.floor(k)  # 1 <= j < n
+    x_j, x_j1 = _order_stats(x, j)
     centre = x_j.to(f64)
-    # Centred scores z = (x - x_(j)) / tau (float64; the subtraction is exact for float32 x), so z_(j) = 0 and
-    # nu stays O(log n + gap): float64 resolves it finely even when |x / tau| is huge.
-    z = x.to(f64, copy=True).sub_(centre.unsqueeze(-1))
-    if tau != 1.0:
-        z.div_(tau)
+    # Centred scores z = (x - x_(j)) / tau, so z_(j) = 0 and nu stays O(log n + gap): float64 resolves it
+    # finely even when |x / tau| is huge.
+    z = _centred(x, centre, tau)
     gap = (centre - x_j1.to(f64)) / tau  # z_(j) - z_(j+1) >= 0
     # Bracket (docs/lml.md): g(lo) <= 0 <= g(hi) for every n.
     lo = torch.full_like(gap, math.log((k - j + 1) / (n - k)))
@@ -151,24 +165,8 @@ def _lml_forward(x: Tensor, k: float, tau: float, eps: float | None, max_iter: i
     def fill64(nu_: Tensor) -> Tensor:
         return torch.add(z, nu_.unsqueeze(-1), out=buf).sigmoid_()
 
-    if x.dtype == f64:
-        tol = 1e-9 if eps is None else eps
-    else:
-        tol = 1e-6 if eps is None else eps
-        if x.numel() >= _FLOAT32_MIN_NUMEL:
-            # Cheap float32 warm-up straight from x: y = sigmoid(x / tau + (nu - x_(j) / tau)). It only has
-            # to get close; the float64 finish below starts from the exact bracket [lo, hi] again.
-            buf32 = torch.empty(x.shape, dtype=torch.float32, device=x.device)
-            offset = centre / tau
-
-            def fill32(nu_: Tensor) -> Tensor:
-                shift = (nu_.to(f64) - offset).to(torch.float32).unsqueeze(-1)
-                return torch.add(shift, x, alpha=1.0 / tau, out=buf32).sigmoid_()
-
-            nu32, _, _, _ = _newton(fill32, k, nu.float(), lo.float(), hi.float(), max(tol, 1e-3),
-                                    _FLOAT32_STEPS, check_every)
-            nu = torch.minimum(torch.maximum(nu32.to(f64), lo), hi)
-    nu, y, res, ok = _newton(fill64, k, nu, lo, hi, tol, max_iter, check_every)
+    tol = (1e-9 if x.dtype == f64 else 1e-6) if eps is None else eps
+    nu, y, s, res, ok = _newton(fill64, k, nu, lo, hi, tol, max_iter, check_every)
     if not ok:
         warnings.warn(
             f"lml: the solve for nu stopped after max_iter={max_iter} iterations with max |sum(y) - k| = "
@@ -178,18 +176,27 @@ def _lml_forward(x: Tensor, k: float, tau: float, eps: float | None, max_iter: i
         )
     if x.dtype == f64:
         return y
-    out = buf32.copy_(y) if x.dtype == torch.float32 and x.numel() >= _FLOAT32_MIN_NUMEL else y.to(x.dtype)
-    # Rounding to float32 can bias a row sum: entries within half an ulp of 1 round up to exactly 1 (k close
-    # to n, n large). A few Newton steps on the sum of the *rounded* output (a monotone staircase) remove it.
-    for _ in range(_ROUNDING_STEPS):
-        r = k - out.sum(-1, dtype=f64)
-        fix = r.abs() > tol
-        if not bool(fix.any()):
+    out = y.to(x.dtype)
+    # Rounding to float32 can bias a row sum: entries within half an ulp of 1 round up to exactly 1 (k close to
+    # n, n large). A few Newton steps on the sum of the *rounded* output (a monotone staircase) remove the bias;
+    # only a bias above the rounding noise (std <= 2^-24 sqrt(n / 12)) is worth chasing.
+    out_eps = torch.finfo(x.dtype).eps
+    out_tol = max(tol, out_eps * math.sqrt(n))
+    if n * out_eps / 2 <= out_tol:  # even the worst-case total rounding error is harmless
+        return out
+    for step_no in range(_ROUNDING_STEPS + 1):
+        # Sum of the rounding errors, exact in float64; z's memory is the scratch (rebuilt below if needed).
+        r = (k - s) - z.copy_(out).sub_(y).sum(-1)
+        fix = r.abs() > out_tol
+        if step_no == _ROUNDING_STEPS or not bool(fix.any()):
             break
-        dg = y.sum(-1) - torch.linalg.vector_norm(y, dim=-1).square()
+        dg = s - torch.linalg.vector_norm(y, dim=-1).square()
         step = torch.minimum(torch.maximum(nu + r / dg, lo), hi)
         nu = torch.where(fix & (dg > 0), step, nu)
-        out.copy_(fill64(nu))
+        _centred(x, centre, tau, out=z)
+        y = fill64(nu)
+        s = y.sum(-1)
+        out.copy_(y)
     return out
 
 
@@ -242,10 +249,10 @@ def lml(x: Tensor, k: int | float, tau: float = 1.0, *, eps: float | None = None
     :param k: target sum of each row (e.g. the number of elites), a real number ``>= 1``
     :param tau: temperature ``> 0``; the projection is applied to ``x / tau``
     :param eps: tolerance on ``|sum(y) - k|`` of the internal float64 solve; default ``1e-9`` for
-        float64 inputs and ``1e-6`` otherwise (a float32 output then sums to ``k`` within about
-        ``1e-6 + n * 1e-8``, from rounding the result to float32)
-    :param max_iter: most float64 iterations (float32 and half inputs first take up to 8 float32 steps);
-        a ``RuntimeWarning`` says so if the tolerance was not reached
+        float64 inputs and ``1e-6`` otherwise (the float32 output then sums to ``k`` within about
+        ``1e-6 + 1e-7 sqrt(n)``: the rounding of the result to float32)
+    :param max_iter: most Newton/bisection iterations; a ``RuntimeWarning`` says so if the tolerance
+        was not reached by then (typically 3-6 are needed)
     :return: ``y``, same shape, dtype and device as ``x``, entries in ``[0, 1]`` (strictly inside
         unless rounded), each row summing to ``min(k, N)``
     :raises ValueError: for ``k < 1``, ``tau <= 0``, a NaN/inf entry in ``x``, a non-float ``x``,
@@ -261,7 +268,7 @@ class LML(nn.Module):
     :param k: target sum of each row, a real number ``>= 1``
     :param tau: temperature ``> 0``
     :param eps: tolerance on ``|sum(y) - k|`` (``None``: the dtype's default, see :func:`lml`)
-    :param max_iter: most float64 iterations of the solver
+    :param max_iter: most iterations of the solver
     """
 
     def __init__(self, k: int | float, tau: float = 1.0, *, eps: float | None = None, max_iter: int = 100) -> None:
