@@ -73,22 +73,18 @@ def build_policy(device: th.device) -> MPCPolicy:
     return policy
 
 
-def time_plan(policy: MPCPolicy, obs: th.Tensor, grad: bool, repeats: int) -> float:
-    """Median milliseconds of one plan (with gradient: forward plus backward into the decoder)."""
-    times = []
-    for i in range(repeats + 2):
-        start = time.perf_counter()
-        if grad:
-            plan, _ = policy.plan(obs)
-            ret, cost = policy.evaluate(obs, plan.unsqueeze(1))
-            (cost - ret).sum().backward()
-        else:
-            with th.no_grad():
-                policy.plan(obs)
-        _sync(obs.device)
-        if i >= 2:
-            times.append((time.perf_counter() - start) * 1000.0)
-    return float(np.median(times))
+def time_plan(policy: MPCPolicy, obs: th.Tensor, grad: bool) -> float:
+    """Milliseconds of one plan (with gradient: forward plus backward into the decoder)."""
+    start = time.perf_counter()
+    if grad:
+        plan, _ = policy.plan(obs)
+        ret, cost = policy.evaluate(obs, plan.unsqueeze(1))
+        (cost - ret).sum().backward()
+    else:
+        with th.no_grad():
+            policy.plan(obs)
+    _sync(obs.device)
+    return (time.perf_counter() - start) * 1000.0
 
 
 def main() -> None:
@@ -98,19 +94,28 @@ def main() -> None:
     args = parser.parse_args()
     device = th.device(args.device)
     th.manual_seed(0)
-    gflops = matmul_gflops(device)
     policy = build_policy(device)
     obs = th.randn(1, OBS, device=device)
-    floor_ms = plan_flops(ENSEMBLE) / (gflops * 1e9) * 1000.0
+    flops = plan_flops(ENSEMBLE)
+    for grad in (False, True):
+        time_plan(policy, obs, grad)  # warm-up
+    # Interleave the matmul measurement with the plans and keep the best of each: on a shared, noisy
+    # machine the best times are the least disturbed ones, and both sides see the same conditions.
+    gflops, best = 0.0, {False: float("inf"), True: float("inf")}
+    for _ in range(args.repeats):
+        gflops = max(gflops, matmul_gflops(device, repeats=3))
+        for grad in (False, True):
+            best[grad] = min(best[grad], time_plan(policy, obs, grad))
+    floor_ms = flops / (gflops * 1e9) * 1000.0
     print(f"device {device}, torch {th.__version__}, threads {th.get_num_threads()}, "
-          f"large-matmul {gflops:.1f} GFLOP/s, one plan {plan_flops(ENSEMBLE) / 1e9:.2f} GFLOP")
+          f"large-matmul {gflops:.1f} GFLOP/s (best of {args.repeats}), one plan {flops / 1e9:.2f} GFLOP")
     print()
-    print("| mode | ms / action | FLOP floor (ms) | time / floor |")
+    print("| mode | ms / action (best) | FLOP floor (ms) | time / floor |")
     print("|---|---:|---:|---:|")
     for grad in (False, True):
-        ms = time_plan(policy, obs, grad, args.repeats)
         # With gradient the floor is about 3x the forward floor (backward ~ 2x forward).
         floor = floor_ms * (3.0 if grad else 1.0)
+        ms = best[grad]
         print(f"| {'with gradient' if grad else 'no gradient'} | {ms:.1f} | {floor:.1f} | {ms / floor:.2f} |")
 
 

@@ -198,3 +198,19 @@ def test_numpy_inputs_and_no_holdout() -> None:
     info = model.fit(obs, act, nxt, epochs=2, batch_size=16, holdout_ratio=0.0,
                      optimizer=th.optim.Adam(model.parameters(), lr=1e-3))
     assert np.isfinite(info["train_loss"]) and np.isfinite(info["val_mse"])
+
+
+@pytest.mark.parametrize("hidden", [(16, 16), ()])
+def test_folded_forward_matches_reference(hidden: tuple[int, ...]) -> None:
+    """The planner's fast path (normalisers folded into the weights) computes the same function."""
+    th.manual_seed(3)
+    model = ProbabilisticEnsemble(3, 2, ensemble_size=4, n_elites=2, hidden_sizes=hidden).double()
+    obs, act, nxt = (t.double() for t in _linear_data(300))
+    model.input_normalizer.update(th.cat([obs, act], dim=-1))
+    model.target_normalizer.update(nxt - obs)
+    members = th.tensor([3, 1])
+    o, a = obs[:100].reshape(2, 50, 3), act[:100].reshape(2, 50, 2)
+    ref_mean, ref_logvar = model._to_original(*model._forward_normalized(model._inputs(o, a), members))
+    mean, std = model._forward_folded(o, a, members)
+    assert th.allclose(mean, ref_mean, atol=1e-10)
+    assert th.allclose(std, th.exp(0.5 * ref_logvar), atol=1e-10)

@@ -182,6 +182,51 @@ class ProbabilisticEnsemble(nn.Module):
         logvar = self.min_logvar + nn.functional.softplus(logvar - self.min_logvar)
         return mean, logvar
 
+    def _forward_folded(
+        self, obs: th.Tensor, action: th.Tensor, members: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Members' delta mean and std in original units, with the normalisers folded into the weights.
+
+        The same function as ``_to_original(*_forward_normalized(normalize([obs, action])))``, computed with
+        fewer passes over the particles (the planner's hot path): the input z-score is folded into the
+        first layer, which takes ``obs`` and ``action`` apart (no concatenation), and the target scale
+        into the output layer.
+
+        :param obs: observations ``K x B x O``
+        :param action: actions ``K x B x A``
+        :param members: ``K`` member indices, or None for all members (``K = E``)
+        :return: delta mean and std, each ``K x B x O``
+        """
+        o = self.obs_dim
+        inv = 1.0 / self.input_normalizer.std
+        x: th.Tensor | None = None
+
+        def affine(layer: EnsembleLinear, cols: slice, scale: th.Tensor | None, shift: th.Tensor | None) -> th.Tensor:
+            w = layer.weight if members is None else layer.weight[members]  # K x I x U
+            b = layer.bias if members is None else layer.bias[members]  # K x 1 x U
+            w, b = w[..., cols], b[..., cols]
+            if scale is not None:
+                w, b = w * scale, b * scale
+            if shift is not None:
+                b = b + shift
+            if x is not None:
+                return th.baddbmm(b, x, w)
+            # First layer: fold the input z-score in, and take obs and action apart (no concatenation).
+            w = w * inv[:, None]
+            b = b - th.matmul(self.input_normalizer.mean, w).unsqueeze(1)
+            return th.baddbmm(th.baddbmm(b, obs, w[:, :o]), action, w[:, o:])
+
+        everything = slice(None)
+        for layer in self.hidden:
+            x = self.activation(affine(layer, everything, None, None))
+        sd, mu = self.target_normalizer.std, self.target_normalizer.mean
+        mean = affine(self.output, slice(0, o), sd, mu)
+        raw = affine(self.output, slice(o, 2 * o), None, None)
+        logvar = self.max_logvar - nn.functional.softplus(self.max_logvar - raw)
+        half_sp = 0.5 * nn.functional.softplus(logvar - self.min_logvar)
+        std = th.exp(half_sp + (0.5 * self.min_logvar + th.log(sd)))
+        return mean, std
+
     def _inputs(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
         """:return: z-scored ``[obs, action]``, ``... x (O + A)``"""
         return self.input_normalizer.normalize(th.cat([obs, action], dim=-1))
@@ -353,7 +398,7 @@ class ProbabilisticEnsemble(nn.Module):
 
     # ------------------------------------------------------------------ propagation
     def _forward_grouped(
-        self, x: th.Tensor, group: th.Tensor, members: th.Tensor
+        self, x: th.Tensor, group: th.Tensor, members: th.Tensor | None
     ) -> tuple[th.Tensor, th.Tensor]:
         """Run row ``m`` of ``x`` through member ``members[group[m]]`` with one batched pass.
 
@@ -362,10 +407,10 @@ class ProbabilisticEnsemble(nn.Module):
 
         :param x: z-scored inputs ``M x D``
         :param group: group of each row, ``M`` (LongTensor, values in ``[0, G)``)
-        :param members: member index of each group, ``G``
+        :param members: member index of each group, ``G`` (None: group ``g`` is member ``g``, ``G = E``)
         :return: z-scored delta mean and log-variance, each ``M x O``
         """
-        n_groups, m = members.shape[0], x.shape[0]
+        n_groups, m = (self.ensemble_size if members is None else members.shape[0]), x.shape[0]
         counts = th.bincount(group, minlength=n_groups)
         order = th.argsort(group, stable=True)
         sorted_group = group[order]
@@ -384,6 +429,7 @@ class ProbabilisticEnsemble(nn.Module):
         member_idx: th.Tensor | None = None,
         generator: th.Generator | None = None,
         deterministic: bool = False,
+        noise: th.Tensor | None = None,
     ) -> th.Tensor:
         """Propagate ``M`` particles one step with the elite members (differentiable in obs and action).
 
@@ -404,13 +450,15 @@ class ProbabilisticEnsemble(nn.Module):
         :param member_idx: for ``"tsinf"``, the elite of each particle, LongTensor ``M`` (optional)
         :param generator: random generator (on the module's device, or CPU) for members and noise
         :param deterministic: return the mean prediction without noise
+        :param noise: standard normal noise ``M x O`` to use instead of drawing it (common random numbers)
         :return: next observations ``M x O``
         """
         if obs.ndim != 2 or action.ndim != 2 or obs.shape[0] != action.shape[0]:
             raise ValueError(f"step needs obs M x O and action M x A, got {tuple(obs.shape)}, {tuple(action.shape)}.")
         m, n_el = obs.shape[0], self.n_elites
         x = self._inputs(obs, action)
-        elites = self.elite_idx
+        # With every member an elite, the order of elites only relabels particles: skip the weight gather.
+        elites = None if n_el == self.ensemble_size else self.elite_idx
         rdev = _rand_device(generator, obs.device)
         if propagation == "tsinf":
             if member_idx is None:
@@ -419,8 +467,10 @@ class ProbabilisticEnsemble(nn.Module):
                         f"tsinf with member_idx=None needs the particle count ({m}) divisible by n_elites ({n_el}); "
                         "pass member_idx (the elite of each particle) or use a multiple of n_elites particles."
                     )
-                mean, logvar = self._forward_normalized(x.view(n_el, m // n_el, -1), elites)
-                mean, logvar = mean.reshape(m, -1), logvar.reshape(m, -1)
+                mean, std = self._forward_folded(
+                    obs.reshape(n_el, m // n_el, -1), action.reshape(n_el, m // n_el, -1), elites
+                )
+                return self._sample(obs, mean.reshape(m, -1), std.reshape(m, -1), generator, deterministic, noise)
             else:
                 if member_idx.shape != (m,) or member_idx.dtype != th.long:
                     raise ValueError(
@@ -431,10 +481,13 @@ class ProbabilisticEnsemble(nn.Module):
         elif propagation == "ts1":
             if m % n_el == 0:
                 perm = th.randperm(m, generator=generator, device=rdev).to(x.device)
-                mean_p, logvar_p = self._forward_normalized(x[perm].view(n_el, m // n_el, -1), elites)
+                mean_p, std_p = self._forward_folded(
+                    obs[perm].view(n_el, m // n_el, -1), action[perm].view(n_el, m // n_el, -1), elites
+                )
                 inverse = th.empty_like(perm)
                 inverse[perm] = th.arange(m, device=x.device)
-                mean, logvar = mean_p.reshape(m, -1)[inverse], logvar_p.reshape(m, -1)[inverse]
+                mean, std = mean_p.reshape(m, -1)[inverse], std_p.reshape(m, -1)[inverse]
+                return self._sample(obs, mean, std, generator, deterministic, noise)
             else:
                 group = th.randint(n_el, (m,), generator=generator, device=rdev).to(x.device)
                 mean, logvar = self._forward_grouped(x, group, elites)
@@ -444,7 +497,22 @@ class ProbabilisticEnsemble(nn.Module):
         else:
             raise ValueError(f"Unknown propagation {propagation!r}; use one of {PROPAGATIONS}.")
         mean, logvar = self._to_original(mean, logvar)
+        return self._sample(obs, mean, th.exp(0.5 * logvar), generator, deterministic, noise)
+
+    @staticmethod
+    def _sample(
+        obs: th.Tensor,
+        mean: th.Tensor,
+        std: th.Tensor,
+        generator: th.Generator | None,
+        deterministic: bool,
+        noise: th.Tensor | None,
+    ) -> th.Tensor:
+        """``obs + mean + std * eps`` (``obs + mean`` when deterministic); all ``M x O``."""
         if deterministic:
             return obs + mean
-        eps = th.randn(mean.shape, generator=generator, device=rdev, dtype=mean.dtype).to(mean.device)
-        return obs + mean + th.exp(0.5 * logvar) * eps
+        if noise is None:
+            noise = th.randn(
+                mean.shape, generator=generator, device=_rand_device(generator, mean.device), dtype=mean.dtype
+            ).to(mean.device)
+        return th.addcmul(obs + mean, std, noise)

@@ -199,20 +199,25 @@ class MPCPolicy(BasePolicy):
 
     # ----------------------------------------------------------------------------------------------
     def evaluate(
-        self, obs: th.Tensor, latent: th.Tensor, generator: th.Generator | None = None
+        self,
+        obs: th.Tensor,
+        latent: th.Tensor,
+        generator: th.Generator | None = None,
+        noise: th.Tensor | None = None,
     ) -> tuple[th.Tensor, th.Tensor]:
         """Planned return and planned constraint cost of latent plans (the planner's objective).
 
         :param obs: start observations ``B x O``
         :param latent: latent plans ``B x N x D``
         :param generator: noise generator of the rollouts (default: the policy's)
+        :param noise: transition noise ``H x (P * B * N) x O`` to reuse (see ``model_rollout``), or None
         :return: planned return ``B x N`` and planned cost ``B x N``
         """
         actions = self.decoder(latent)  # B x N x H x A
         return model_rollout(
             self.dynamics, obs, actions, self._reward, self._cost, gamma=self.gamma, n_particles=self.n_particles,
             propagation=self.propagation, cost_aggregation=self.cost_aggregation,
-            generator=generator if generator is not None else self.generator(),
+            generator=generator if generator is not None else self.generator(), noise=noise,
         )
 
     def plan(
@@ -235,9 +240,13 @@ class MPCPolicy(BasePolicy):
             mean = self.latent_centre.expand(obs.shape[0], -1)
         std = self.latent_init_std.expand(obs.shape[0], -1)
         gen = generator if generator is not None else self.generator()
+        # Common random numbers: one draw of transition noise serves every planner iteration, so that the
+        # iterations compare plans under the same model randomness (and the draws cost once, not M times).
+        shape = (self.horizon, self.n_particles * obs.shape[0] * config.n_samples, self.obs_dim)
+        noise = th.randn(shape, generator=gen, device=gen.device, dtype=obs.dtype).to(obs.device)
         result = cem_optimize(
-            lambda z: self.evaluate(obs, z, gen), mean, std, config, lower=self.latent_low, upper=self.latent_high,
-            maximize=True, generator=gen, return_info=True,
+            lambda z: self.evaluate(obs, z, gen, noise), mean, std, config, lower=self.latent_low,
+            upper=self.latent_high, maximize=True, generator=gen, return_info=True,
         )
         assert isinstance(result, tuple)
         return result

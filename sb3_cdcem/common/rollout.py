@@ -33,6 +33,7 @@ def model_rollout(
     cost_aggregation: str = "mean",
     generator: th.Generator | None = None,
     deterministic: bool = False,
+    noise: th.Tensor | None = None,
 ) -> tuple[th.Tensor, th.Tensor]:
     """Roll candidate action sequences through the ensemble and score them.
 
@@ -52,6 +53,9 @@ def model_rollout(
     :param cost_aggregation: ``"mean"`` over particles, or ``"max"`` (worst particle, the RCE rule)
     :param generator: random generator for member choice and noise
     :param deterministic: propagate the predicted means without noise
+    :param noise: standard normal noise of the transitions, ``H x (P * B * N) x O`` in the particle layout,
+        to reuse the same draws across calls (common random numbers across planner iterations); drawn
+        from ``generator`` when None
     :return: planned return ``sum_t gamma^t r_t`` averaged over particles, ``B x N``; and planned cost
         ``sum_t c_t`` averaged (``"mean"``) or maximised (``"max"``) over particles, ``B x N``
     """
@@ -76,6 +80,10 @@ def model_rollout(
     b, n, horizon, a_dim = actions.shape
     bn, m = b * n, n_part * b * n
 
+    if noise is not None and noise.shape != (horizon, m, obs0.shape[1]):
+        raise ValueError(
+            f"noise must have shape H x (P*B*N) x O = {(horizon, m, obs0.shape[1])}, got {tuple(noise.shape)}."
+        )
     member_idx = None
     if propagation == "tsinf" and n_part % n_el != 0:
         member_idx = (th.arange(n_part, device=obs0.device) % n_el).repeat_interleave(bn)
@@ -87,7 +95,8 @@ def model_rollout(
     for t in range(horizon):
         act = actions[:, :, t].reshape(1, bn, a_dim).expand(n_part, -1, -1).reshape(m, a_dim)
         next_state = dynamics.step(
-            state, act, propagation, member_idx=member_idx, generator=generator, deterministic=deterministic
+            state, act, propagation, member_idx=member_idx, generator=generator, deterministic=deterministic,
+            noise=None if noise is None else noise[t],
         )
         ret = ret + discount * reward_fn(state, act, next_state).reshape(n_part, b, n)
         cost = cost + cost_fn(state, act, next_state).reshape(n_part, b, n)
