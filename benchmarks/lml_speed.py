@@ -24,16 +24,17 @@ from sb3_cdcem.common.lml import lml
 CASES: list[tuple[int, int, int]] = [(1, 500, 50), (64, 500, 50), (256, 1000, 100), (16, 10000, 1000)]
 
 
-def _median_ms(fn, min_run_time: float) -> float:
+def _time_ms(fn, min_run_time: float) -> tuple[float, float]:
+    """:return: (median, min) milliseconds per call over torch.utils.benchmark's blocks"""
     fn()  # warm-up
     fn()
-    timer = benchmark.Timer(stmt="fn()", globals={"fn": fn})
-    return timer.blocked_autorange(min_run_time=min_run_time).median * 1e3
+    m = benchmark.Timer(stmt="fn()", globals={"fn": fn}).blocked_autorange(min_run_time=min_run_time)
+    return m.median * 1e3, min(m.times) * 1e3
 
 
 def measure(batch: int, n: int, k: int, dtype: torch.dtype, device: torch.device, tau: float,
-            min_run_time: float) -> tuple[float, float, float]:
-    """:return: (forward ms, forward+backward ms, worst |row sum - k|) for scores ``batch x n``"""
+            min_run_time: float) -> tuple[float, float, float, float]:
+    """:return: (forward median ms, forward min ms, forward+backward median ms, worst |row sum - k|)"""
     gen = torch.Generator().manual_seed(0)
     x = torch.randn(batch, n, generator=gen, dtype=dtype).to(device)
     xg = x.clone().requires_grad_(True)
@@ -48,10 +49,10 @@ def measure(batch: int, n: int, k: int, dtype: torch.dtype, device: torch.device
         (lml(xg, k, tau) * weights).sum().backward()
         sync()
 
-    t_f = _median_ms(fwd, min_run_time)
-    t_fb = _median_ms(fwd_bwd, min_run_time)
+    t_f, t_f_min = _time_ms(fwd, min_run_time)
+    t_fb, _ = _time_ms(fwd_bwd, min_run_time)
     err = float((lml(x, k, tau).double().sum(-1) - k).abs().max())
-    return t_f, t_fb, err
+    return t_f, t_f_min, t_fb, err
 
 
 def main() -> None:
@@ -62,15 +63,15 @@ def main() -> None:
     args = parser.parse_args()
     device = torch.device(args.device)
     print(f"torch {torch.__version__}, device {device}, torch.get_num_threads() = {torch.get_num_threads()}, "
-          f"tau = {args.tau}; scores ~ N(0, 1); times are medians (torch.utils.benchmark)\n")
-    print("| batch | n | k | f32 fwd ms | f32 fwd+bwd ms | f32 max abs(sum-k) "
-          "| f64 fwd ms | f64 fwd+bwd ms | f64 max abs(sum-k) |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          f"tau = {args.tau}; scores ~ N(0, 1); ms per call: median and fastest torch.utils.benchmark block\n")
+    print("| batch | n | k | f32 fwd ms | f32 fwd min ms | f32 fwd+bwd ms | f32 max abs(sum-k) "
+          "| f64 fwd ms | f64 fwd min ms | f64 fwd+bwd ms | f64 max abs(sum-k) |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for batch, n, k in CASES:
         cells = [f"{batch}", f"{n}", f"{k}"]
         for dtype in (torch.float32, torch.float64):
-            t_f, t_fb, err = measure(batch, n, k, dtype, device, args.tau, args.min_run_time)
-            cells += [f"{t_f:.3f}", f"{t_fb:.3f}", f"{err:.1e}"]
+            t_f, t_f_min, t_fb, err = measure(batch, n, k, dtype, device, args.tau, args.min_run_time)
+            cells += [f"{t_f:.3f}", f"{t_f_min:.3f}", f"{t_fb:.3f}", f"{err:.1e}"]
         print("| " + " | ".join(cells) + " |")
 
 
