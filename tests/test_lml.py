@@ -125,6 +125,8 @@ def test_invariances_and_shapes() -> None:
     torch.testing.assert_close(y.reshape(-1, 20), lml(x.reshape(-1, 20), 5, 0.5))  # rows independent
     perm = torch.randperm(20, generator=torch.Generator().manual_seed(0))
     torch.testing.assert_close(lml(x[..., perm], 5, 0.5), y[..., perm])  # permutation equivariant
+    xt = _scores(20, 6, seed=18, dtype=torch.float32).T  # non-contiguous rows
+    torch.testing.assert_close(lml(xt, 5, 0.5), lml(xt.contiguous(), 5, 0.5))
 
 
 def test_large_offset_and_scale_keep_accuracy() -> None:

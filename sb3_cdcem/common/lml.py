@@ -111,9 +111,8 @@ def _newton(
         lo = torch.where(g < 0, nu, lo)
         hi = torch.where(g > 0, nu, hi)
         step = nu - g / dg
-        inside = (step >= lo) & (step <= hi)  # False for NaN/inf steps too
-        new = torch.where(inside, step, 0.5 * (lo + hi))
-        nu = torch.where(done, nu, new)
+        inside = torch.clamp(step, lo, hi) == step  # False for NaN steps too
+        nu = torch.where(done, nu, torch.where(inside, step, torch.lerp(lo, hi, 0.5)))
     return nu, y, s, res, False
 
 
