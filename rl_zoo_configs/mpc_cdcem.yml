@@ -1,0 +1,100 @@
+# rl-zoo3 hyperparameters of MPC-CDCEM (sb3_cdcem.MPCCDCEM), one entry per environment of sb3-cdcem.
+# Sources: "paper" = Constrained Differentiable Cross-Entropy Method for Safe Model-based RL
+# (BuildSys 2022), see /work/shared/REFERENCE.md sections 3-5; "PETS" = Chua et al. 2018 / mbrl-lib;
+# "DCEM" = Amos & Yarats 2020; "ours" = our choice where no source gives a value.
+# MPC agents refuse VecNormalize: never set `normalize` here. One env (n_envs: 1): MPC plans per step.
+
+# Shared by every entry.
+.common: &common
+  policy: MlpPolicy
+  n_envs: 1
+  # Models, the paper: dynamics 3 x 64 ReLU (PETS ensemble), cost model 2 x 128, decoder 2 x 256 Swish.
+  policy_kwargs: "dict(dynamics_hidden=(64, 64, 64), cost_hidden=(128, 128), reward_hidden=(128, 128), decoder_hidden=(256, 256))"
+  ensemble_size: 7         # PETS
+  n_model_elites: 5        # PETS
+  dynamics_epochs: 50      # paper (Point-Goal): 50 epochs
+  dynamics_batch_size: 512 # paper: batch 512
+  dynamics_lr: 0.001       # paper: Adam (PETS' 1e-3)
+  cost_lr: 0.001           # paper: cost model Adam 1e-3
+  learning_rate: 0.0001    # paper: decoder Adam 1e-4
+  # Planner: the opinion pool (paper Eq. 3; alpha weighs the reward, docs/algorithms/mpc_cdcem.md).
+  alpha: 0.5               # ours (middle of the paper's sweep)
+  kappa: 1.0               # DCEM's LML temperature
+  constraint_mode: soft
+  cost_threshold: 0.1      # ours: planned expected violations over the horizon
+  n_samples: 500           # PETS halfcheetah population 400-500
+  n_elites: 50             # PETS: 50 elites
+  n_iterations: 5          # PETS
+  momentum: 0.1            # PETS
+  init_std: 0.5            # DCEM
+  horizon: 24              # paper (building experiment, the only H it states)
+  latent_horizon: 4        # paper: H_l = 4
+  n_particles: 5
+  propagation: tsinf       # PETS' TS-inf
+  decoder_n_samples: 100   # DCEM latent planner: 100 samples
+  decoder_n_elites: 10     # DCEM: 10 elites
+
+SafeHazardPoint-v0:
+  <<: *common
+  n_timesteps: 3000        # ours: 30 episodes of 100 steps (the toy converges in a few thousand steps)
+  horizon: 15              # ours: the hazard is 1-2 s (10-20 steps) away at dt 0.1
+  n_samples: 200           # ours: 2-D actions need fewer samples
+  n_elites: 20
+  learning_starts: 200     # ours: two random episodes
+  update_interval: 200
+
+.point_goal: &point_goal
+  <<: *common
+  # Exact reward and cost from robot-frame coordinates (OmniSafe's model-based Safety-Gymnasium variant).
+  env_kwargs:
+    obs_mode: coordinates
+  n_timesteps: 50000       # ours: 50 episodes; the paper's Table 1 counts violations of the first 5,000 iterations
+  learning_starts: 10000   # OmniSafe's PETS family: 10k random start steps
+  update_interval: 1200    # OmniSafe's PETS family: model update every 1200 steps
+
+SafePointGoal0-v0:
+  <<: *point_goal
+SafePointGoal1-v0:
+  <<: *point_goal
+SafePointGoal2-v0:
+  <<: *point_goal
+
+.velocity: &velocity
+  <<: *common
+  n_timesteps: 100000      # ours: 100 episodes of 1000 steps
+  horizon: 30              # PETS halfcheetah: horizon 30
+  latent_horizon: 5        # ours: H / H_l as the paper's 24 / 4 (about 6 steps per latent knot)
+  learning_starts: 5000    # ours: five random episodes
+  update_interval: 1000    # ours: once per episode (PETS trains after each episode)
+
+SafeHalfCheetahVelocity-v1:
+  <<: *velocity
+SafeHopperVelocity-v1:
+  <<: *velocity
+SafeSwimmerVelocity-v1:
+  <<: *velocity
+SafeWalker2dVelocity-v1:
+  <<: *velocity
+SafeAntVelocity-v1:
+  <<: *velocity
+SafeHumanoidVelocity-v1:
+  <<: *velocity
+
+.building: &building
+  <<: *common
+  # Paper, building experiment: 10-minute step, H = 24 (4 hours), H_l = 4, 20 epochs, batch 256.
+  horizon: 24
+  latent_horizon: 4
+  dynamics_epochs: 20
+  dynamics_batch_size: 256
+  cost_epochs: 20
+  model_batch_size: 256
+  n_timesteps: 20160       # ours: 20 week-long episodes (7 x 144 steps)
+  learning_starts: 1008    # ours: one random week
+  update_interval: 144     # ours: once a simulated day
+  gamma: 0.99
+
+SafeBuildingComfort-v0:
+  <<: *building
+SafeBuildingChiller-v0:
+  <<: *building
