@@ -25,6 +25,7 @@ def run(controller, weather: str, start: tuple[int, int]) -> dict:
     obs, _ = env.reset(seed=0)
     state, first = None, True
     energy: dict[int, float] = {}
+    total: dict[int, float] = {}
     reward: dict[int, float] = {}
     weekday: dict[int, bool] = {}
     comfort = chiller = 0.0
@@ -38,6 +39,7 @@ def run(controller, weather: str, start: tuple[int, int]) -> dict:
         step_s += time.perf_counter() - t0
         d = info["day_of_year"]
         energy[d] = energy.get(d, 0.0) + info["energy_kwh"]
+        total[d] = total.get(d, 0.0) + info["building_energy_kwh"]
         reward[d] = reward.get(d, 0.0) + r
         weekday[d] = info["weekday"] < 5
         comfort += info["cost_comfort"]
@@ -46,6 +48,7 @@ def run(controller, weather: str, start: tuple[int, int]) -> dict:
     return {
         "kwh_weekday": float(np.mean([energy[d] for d in wd])),
         "kwh_week": sum(energy.values()),
+        "total_kwh_weekday": float(np.mean([total[d] for d in wd])),
         "reward_weekday": float(np.mean([reward[d] for d in wd])),
         "reward_week": sum(reward.values()),
         "comfort": comfort,
@@ -69,15 +72,22 @@ def main() -> None:
     rows = {name: run(c, args.weather, (args.month, args.day)) for name, c in controllers.items()}
     print(f"Weather {args.weather}, week from {args.month}/{args.day}; paper NSU: "
           f"{PAPER_NSU_KWH_PER_WEEKDAY:,.0f} kWh per weekday\n")
-    print("| Controller | HVAC kWh / weekday | HVAC kWh / week | Reward / weekday | Reward / week "
-          "| Comfort violations (steps/week) | Chiller-cycle violations (/week) | Step [ms] |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("| Controller | HVAC kWh / weekday | HVAC kWh / week | Building kWh / weekday (HVAC + lights + plugs) "
+          "| Reward / weekday | Reward / week | Comfort violations (steps/week) | Chiller-cycle violations (/week) "
+          "| Step [ms] |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name, r in rows.items():
-        print(f"| {name} | {r['kwh_weekday']:,.0f} | {r['kwh_week']:,.0f} | {r['reward_weekday']:.1f} "
-              f"| {r['reward_week']:.1f} | {r['comfort']:.0f} | {r['chiller']:.0f} | {r['ms']:.3f} |")
+        print(f"| {name} | {r['kwh_weekday']:,.0f} | {r['kwh_week']:,.0f} | {r['total_kwh_weekday']:,.0f} "
+              f"| {r['reward_weekday']:.1f} | {r['reward_week']:.1f} | {r['comfort']:.0f} | {r['chiller']:.0f} "
+              f"| {r['ms']:.3f} |")
     nsu = rows["NSU (default schedule)"]
     ratio = nsu["kwh_weekday"] / PAPER_NSU_KWH_PER_WEEKDAY
-    print(f"\nNSU energy per weekday / paper's: {ratio:.2f} (within a factor of two: {0.5 <= ratio <= 2.0})")
+    ratio_total = nsu["total_kwh_weekday"] / PAPER_NSU_KWH_PER_WEEKDAY
+    print(f"\nNSU HVAC energy per weekday / paper's: {ratio:.2f} (within a factor of two: {0.5 <= ratio <= 2.0}); "
+          f"NSU building electricity / paper's: {ratio_total:.2f} (within a factor of two: "
+          f"{0.5 <= ratio_total <= 2.0}).")
+    print("Note: the paper calls its 31,320 kWh 'HVAC electric use'; whether it includes lights, plugs or other "
+          "loads (e.g. data-centre IT) is not stated.")
 
 
 if __name__ == "__main__":

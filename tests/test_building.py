@@ -14,7 +14,7 @@ from sb3_cdcem.envs.building import (
     FlatSetpointController,
     NSUController,
 )
-from sb3_cdcem.envs.thermal import ReducedOrderOffice
+from sb3_cdcem.envs.thermal import ReducedOrderOffice, saturation_humidity_ratio
 from sb3_cdcem.envs.weather import read_epw, resolve_weather
 
 WEEKDAY_JUNE = (6, 5)  # Dulles TMY: 5 June is a Monday
@@ -103,8 +103,12 @@ def test_constant_setpoint_is_held_and_lower_costs_more():
         occ = [i for i in infos if i["occupied"]]
         temps = np.array([i["zone_temps"] for i in occ])
         assert temps[12:].max() < sp + 0.05  # never above the set-point after the morning pull-down
-        if sp <= 24.0:  # the building needs cooling at these set-points: held at them
-            assert np.abs(temps[12:] - sp).max() < 0.05
+        if sp <= 24.0:  # 10:00-17:00 the loads exceed the minimum flow's cooling: held at the set-point
+            midday = np.array([i["zone_temps"] for i in infos[60:102]])
+            assert np.abs(midday - sp).max() < 0.05
+        # VAV dead band: a zone whose load is below the minimum flow's cooling floats below its set-point,
+        # never below the heating set-point (21 C) that the baseboards hold.
+        assert temps.min() > 21.0 - 0.05
         energy[sp] = sum(i["energy_kwh"] for i in infos)
     assert energy[23.0] > energy[24.0] > energy[26.0] > 0
 
@@ -126,17 +130,21 @@ def test_chiller_starts_counted_on_a_scripted_sequence():
     env = BuildingEnv(weather="dulles", start=WEEKDAY_JUNE, episode_days=2, action_mode="absolute",
                       mode="chiller", warmup_days=1)
     env.reset(seed=0)
-    # Afternoon cycling: 1 h of 21 C (cooling), 1 h of 30 C (off), repeated; the rest of the day 30 C.
+    # Night cycling before the air handlers start (06:00): 1 h of 21 C (a night cycle cools), 1 h of 30 C (off),
+    # three times; the rest of the day 30 C. The air handlers' minimum flow of chilled air then starts the
+    # plant at 06:00 whatever the set-point, and it runs until they stop at 22:00: four starts a day.
     day = []
     for h in range(24):
-        sp = 21.0 if (12 <= h < 20 and h % 2 == 0) else 30.0
+        sp = 21.0 if (h < 6 and h % 2 == 0) else 30.0
         day += [np.full(5, sp)] * 6
     infos = _run(env, day + day)
     on = np.array([i["chiller_on"] for i in infos])
     starts = np.array([i["chiller_start"] for i in infos])
     for d in range(2):
         s = starts[d * 144:(d + 1) * 144]
-        assert s.sum() == 4  # the four cooling hours start the chiller
+        assert s.sum() == 4  # the three night-cycle hours and the air handlers' start
+        assert np.flatnonzero(s).tolist() == [0, 12, 24, 36]  # 00:00, 02:00, 04:00, 06:00
+        assert on[d * 144 + 36:d * 144 + 132].all() and not on[d * 144 + 132:(d + 1) * 144].any()
         prev = on[d * 144 - 1] if d else False
         transitions = np.diff(np.concatenate([[prev], on[d * 144:(d + 1) * 144]]).astype(int))
         assert (transitions == 1).sum() == s.sum()
@@ -194,3 +202,45 @@ def test_reward_and_comfort_cost():
     txt.reset(seed=0)
     txt.step(np.zeros(5, dtype=np.float32))
     assert "chiller" in txt.render()
+
+
+def test_vav_minimum_flow_dead_band_and_moisture():
+    model = ReducedOrderOffice(read_epw(resolve_weather("dulles")))
+    k = 151 * 144 + 8 * 6  # Thursday 1 June 08:00, humid (dew point ~ 18 C), air handlers scheduled
+    assert model.available[k] > 0 and model.w_out[k] > 0.012
+    ta, tm = np.full(5, 24.0), np.full(5, 24.0)
+    # Set-points far above the zone temperatures: the boxes still pass the minimum flow of chilled air, so
+    # the zones cool below 24 C (dead band) and the coil still cools and dries the mixed air.
+    res = model.step(k, ta, tm, np.full(5, 30.0), substeps=5, cooling=True)
+    floating = model.step(k, ta, tm, np.full(5, 30.0), substeps=5, cooling=False)
+    assert np.all(res.q_cool > 0.0) and np.all(res.t_air < floating.t_air - 0.3) and res.t_air[0] < 24.0
+    assert np.all(res.t_air > 21.0)
+    assert res.extra["latent"] > 0.0 and res.coil_load > res.extra["demand"] + res.extra["latent"]
+    assert model.p.supply_air_temp <= res.extra["supply_air_temp"] <= model.p.supply_air_temp_max
+    # The warmest-zone reset lowers the supply air when a zone needs more cooling.
+    res_lo = model.step(k, ta, tm, np.full(5, 21.0), substeps=5, cooling=True)
+    assert res_lo.extra["supply_air_temp"] < res.extra["supply_air_temp"]
+    assert res_lo.extra["demand"] > res.extra["demand"]
+    # Dehumidification: the indoor humidity ratio falls toward the saturated supply air; with the plant off
+    # and the air handlers off it rises toward the outdoor value (infiltration and people).
+    w = 0.012
+    for j in range(6):
+        w = model.step(k + j, ta, tm, np.full(5, 24.0), substeps=5, cooling=True, w_in=w).w_in
+    assert saturation_humidity_ratio(model.p.supply_air_temp, model.pressure[k]) < w < 0.0119
+    night = 151 * 144 + 2 * 6  # 02:00, air handlers off
+    w2 = 0.008
+    for j in range(6):
+        w2 = model.step(night + j, ta, tm, np.full(5, 30.0), substeps=5, cooling=False, w_in=w2).w_in
+    assert 0.008 < w2 < model.w_out[night]
+    rh = model.indoor_rh(np.array([20.0, 24.0]), 0.0093)
+    assert rh[0] > rh[1] and abs(rh[1] - 50.0) < 1.5
+
+
+def test_info_reports_building_electricity():
+    env = BuildingEnv(weather="dulles", start=WEEKDAY_JUNE, episode_days=1, warmup_days=0)
+    env.reset(seed=0)
+    infos = _run(env, [np.zeros(5)] * 72)
+    for i in infos:
+        assert i["building_energy_kwh"] == pytest.approx(i["energy_kwh"] + i["lights_plugs_kw"] / 6.0)
+        assert i["lights_plugs_kw"] > 0 and np.all((i["indoor_rh"] > 10) & (i["indoor_rh"] < 95))
+    assert infos[66]["lights_plugs_kw"] > infos[0]["lights_plugs_kw"]  # 11:00 vs midnight

@@ -146,6 +146,7 @@ class BuildingEnv(gym.Env):
             self.action_space = spaces.Box(-self.max_offset, self.max_offset, (N_ZONES,), np.float32)
         else:
             self.action_space = spaces.Box(*ABSOLUTE_RANGE, (N_ZONES,), np.float32)
+        self._act_low, self._act_high = self.action_space.low, self.action_space.high
         low = np.concatenate([np.full(s, lo) for _, s, lo, _ in OBS_FIELDS]).astype(np.float32)
         high = np.concatenate([np.full(s, hi) for _, s, _, hi in OBS_FIELDS]).astype(np.float32)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
@@ -163,6 +164,7 @@ class BuildingEnv(gym.Env):
         self.k = start_day * self.steps_per_day
         self.t_air = np.full(N_ZONES, 24.0)
         self.t_mass = np.full(N_ZONES, 24.0)
+        self.w_in = self.model.w_initial
         self.chiller_on = False
         self.starts_today = 0
         self.steps = 0
@@ -172,25 +174,28 @@ class BuildingEnv(gym.Env):
     def _advance(self, setpoint: np.ndarray) -> dict[str, Any]:
         """Simulate one step from the current state with the given set-points; update the state."""
         m, k = self.model, self.k
-        res = m.step(k, self.t_air, self.t_mass, setpoint, self.substeps, cooling=True)
+        res = m.step(k, self.t_air, self.t_mass, setpoint, self.substeps, cooling=True, w_in=self.w_in)
         demand = res.extra["demand"]  # zones' sensible cooling request [W]
+        request = res.coil_load  # what the coil would ask of the plant [W]
         started = False
         if not self.chiller_on:
-            if demand >= self._q_on:
+            if request >= self._q_on:
                 self.chiller_on = True
                 started = True
                 self.starts_today += 1
-            else:  # request too small to start a chiller: the zones float this step
-                res = m.step(k, self.t_air, self.t_mass, setpoint, self.substeps, cooling=False)
+            else:  # request too small to start a chiller: no chilled water this step
+                res = m.step(k, self.t_air, self.t_mass, setpoint, self.substeps, cooling=False, w_in=self.w_in)
         chiller, pumps, tower, n_on = m.chiller_power(k, res.coil_load if self.chiller_on else 0.0)
-        if self.chiller_on and demand < self._q_off:
+        if self.chiller_on and request < self._q_off:
             self.chiller_on = False
         power = res.fan_power + res.heating_power + chiller + pumps + tower
         energy_kwh = power * m.step_seconds / 3.6e6
-        self.t_air, self.t_mass = res.t_air, res.t_mass
+        other_kw = float(m.lights_plug_power[k % m.n_steps_year]) / 1e3
+        self.t_air, self.t_mass, self.w_in = res.t_air, res.t_mass, res.w_in
         p = self.params
         t_rad = p.radiant_air_weight * res.t_air + (1.0 - p.radiant_air_weight) * res.t_mass
-        zone_pmv = pmv(res.t_air, t_rad, p.air_speed, p.indoor_rh, p.met, p.clo)
+        rh = m.indoor_rh(res.t_air, res.w_in)
+        zone_pmv = pmv(res.t_air, t_rad, p.air_speed, rh, p.met, p.clo)
         occupied = bool(m.occupancy[k % m.n_steps_year] >= schedules.OCCUPIED_THRESHOLD)
         cost_comfort = float(occupied and bool(np.any(np.abs(zone_pmv) > 0.5)))
         cost_chiller = float(started and self.starts_today > 2)
@@ -201,10 +206,14 @@ class BuildingEnv(gym.Env):
         self.prev_setpoint = setpoint
         return {
             "energy_kwh": energy_kwh,
+            "building_energy_kwh": energy_kwh + other_kw * m.step_seconds / 3600.0,
+            "lights_plugs_kw": other_kw,
             "power_kw": {"chillers": chiller / 1e3, "fans": res.fan_power / 1e3, "pumps": pumps / 1e3,
                          "towers": tower / 1e3, "heating": res.heating_power / 1e3},
             "cooling_load_kw": res.coil_load / 1e3 if self.chiller_on or started else 0.0,
             "cooling_demand_kw": demand / 1e3,
+            "latent_load_kw": res.extra["latent"] / 1e3 if self.chiller_on or started else 0.0,
+            "indoor_rh": rh,
             "zone_temps": res.t_air.copy(),
             "mass_temps": res.t_mass.copy(),
             "pmv": zone_pmv,
@@ -282,7 +291,7 @@ class BuildingEnv(gym.Env):
                              f"got {np.shape(action)}.")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite, got {a.tolist()}.")
-        a = np.clip(a, self.action_space.low, self.action_space.high)
+        a = np.clip(a, self._act_low, self._act_high)
         hour, wd = self._time_features(self.k)
         default = self.nsu_setpoint()
         setpoint = default + a if self.action_mode == "offset" else a

@@ -13,8 +13,11 @@ Per zone ``i`` (``T_a`` air, ``T_m`` mass, ``T_o`` outdoor dry bulb)::
 
 ``G_a`` and ``G_m`` are the convective and radiant/solar parts of the internal and solar gains,
 ``H_vent`` holds infiltration and (while the air handlers run) the outdoor-air stream. Ideal
-thermostats meet the cooling load that holds ``T_a`` at the set-point, up to each zone's capacity;
-electric baseboards hold the heating set-point. The equations are integrated with explicit Euler
+thermostats meet the cooling load that holds ``T_a`` at the set-point, up to each zone's capacity, but
+cooling-only VAV boxes pass at least their minimum flow of supply air while the air handlers run, so a
+lightly loaded zone floats below its set-point; electric baseboards hold the heating set-point. The
+building's humidity ratio is one node (people, infiltration, outdoor air, coil condensation).
+The equations are integrated with explicit Euler
 substeps; the cooling of a substep is the one that brings the air node to the set-point at its end.
 """
 
@@ -82,19 +85,19 @@ class BuildingParams:
     plug_radiant_fraction: float = 0.5
     people_radiant_fraction: float = 0.5
     solar_to_mass_fraction: float = 0.7
-    # Air exchange.
+    # Air exchange and moisture.
     infiltration: float = 3.02e-4  # m3/s per m2 of facade, with the air handlers off
     infiltration_fraction_hvac_on: float = 0.25
     oa_per_person: float = 2.5e-3  # m3/s (ASHRAE 62.1 office)
     oa_per_area: float = 3.0e-4  # m3/(s m2)
-    indoor_rh: float = 50.0  # %, assumed (humidity is not simulated)
+    indoor_rh: float = 50.0  # %, initial indoor humidity (at 24 C); the humidity ratio is then simulated
+    moisture_capacity_multiplier: float = 1.0  # moisture storage of the zone air (EnergyPlus default 1)
     # Terminal capacities (sensible, per m2 of each zone: core, south, east, north, west).
-    cooling_capacity: tuple[float, ...] = (60.0, 140.0, 160.0, 90.0, 160.0)
+    cooling_capacity: tuple[float, ...] = (58.0, 90.0, 100.0, 72.0, 105.0)
     heating_capacity: float = 60.0  # W/m2, electric baseboards
-    # Air handlers (VAV).
-    supply_air_temp: float = 12.8  # C, design supply-air temperature
-    sat_reset_max: float = 18.0  # C, supply-air temperature at zero load (reset)
-    sat_reset_load: float = 0.6  # largest zone part-load ratio from which the supply air is at 12.8 C
+    # Air handlers (VAV, cooling-only boxes).
+    supply_air_temp: float = 12.8  # C, lowest (design) supply-air temperature
+    supply_air_temp_max: float = 15.6  # C, highest supply-air temperature of the warmest-zone reset
     design_zone_temp: float = 24.0  # C, for the design air flow
     fan_pressure: float = 2000.0  # Pa, supply + return fans, total pressure rise
     fan_efficiency: float = 0.55  # total (fan x motor x drive)
@@ -103,16 +106,18 @@ class BuildingParams:
     # Chillers (two water-cooled centrifugal), pumps and towers.
     n_chillers: int = 2
     chiller_capacity: float = 2.3e6  # W each
-    chiller_cop: float = 4.5  # at the reference condenser water temperature
+    chiller_cop: float = 6.1  # at the reference condenser water temperature (ASHRAE 90.1-2004, >= 300 tons)
     chiller_eir_plr: tuple[float, ...] = (0.17149, 0.58775, 0.24086)  # power fraction vs part-load ratio
     chiller_min_plr: float = 0.2  # below it the chiller false-loads (hot-gas bypass)
     chiller_eir_slope: float = 0.025  # per K of condenser water above the reference
     condenser_reference: float = 29.4  # C
     tower_approach: float = 3.9  # K above the outdoor wet bulb
     condenser_min: float = 18.0  # C, lowest condenser water temperature
-    chw_pump_power: float = 60e3  # W per running chiller (constant speed)
-    cw_pump_power: float = 50e3  # W per running chiller (constant speed)
-    tower_fan_power: float = 40e3  # W per running chiller's tower cell at full heat rejection
+    chw_delta_t: float = 6.67  # K, chilled-water design temperature difference (flow of the primary pump)
+    cw_delta_t: float = 5.6  # K, condenser-water design temperature difference
+    pump_head: float = 179e3  # Pa, chilled- and condenser-water pumps (constant speed)
+    pump_efficiency: float = 0.7  # total (impeller x motor)
+    tower_fan_fraction: float = 0.0105  # tower fan power / design heat rejection (at full heat rejection)
     # Chiller plant on/off hysteresis, as fractions of one chiller's capacity.
     chiller_on_fraction: float = 0.10
     chiller_off_fraction: float = 0.05
@@ -143,6 +148,7 @@ class StepResult:
     :param coil_load: cooling the chillers must supply (sensible + latent + fan heat) [W]
     :param fan_power: [W]
     :param heating_power: [W]
+    :param w_in: building humidity ratio at the end of the step [kg/kg]
     """
 
     t_air: np.ndarray
@@ -152,6 +158,7 @@ class StepResult:
     coil_load: float
     fan_power: float
     heating_power: float
+    w_in: float = float("nan")
     extra: dict = field(default_factory=dict)
 
 
@@ -209,6 +216,7 @@ class ReducedOrderOffice:
         self.q_heat_max = p.heating_capacity * self.area
         dt_design = p.design_zone_temp - p.supply_air_temp
         self.design_flow = self.q_cool_max / (RHO_AIR * CP_AIR * dt_design)  # m3/s per zone (one floor)
+        self.design_conductance = RHO_AIR * CP_AIR * self.design_flow  # W/K per zone at design flow
         self.fan_design_power = self.design_flow.sum() * p.fan_pressure / p.fan_efficiency  # one floor
         self.oa_flow = p.oa_per_person * p.people_density * self.area + p.oa_per_area * self.area  # m3/s
         self.infiltration_flow = p.infiltration * facade_area  # m3/s, air handlers off
@@ -261,16 +269,24 @@ class ReducedOrderOffice:
         inf = self.infiltration_flow[None, :] * np.where(self.available > 0, p.infiltration_fraction_hvac_on,
                                                           1.0)[:, None]
         self.h_air_out = RHO_AIR * CP_AIR * inf + self.h_win[None, :]
-        # Return air at the assumed indoor humidity (humidity ratio at 24 C and indoor_rh).
-        pws = 610.94 * np.exp(17.625 * 24.0 / (24.0 + 243.04))
-        pw = p.indoor_rh / 100.0 * pws
-        self.w_in = float(0.621945 * pw / (101325.0 - pw))
-        ts = p.supply_air_temp
-        pws_sa = 610.94 * np.exp(17.625 * ts / (ts + 243.04))
-        self.w_sa_max = float(0.621945 * pws_sa / (101325.0 - pws_sa))  # saturated leaving-coil air
+        # Moisture: people's latent gain [kg/s per floor] and the saturated coil-leaving humidity ratio.
+        people_latent_w = self.occupancy * p.people_density * p.people_heat * (1 - p.people_sensible_fraction)
+        self.people_moisture = people_latent_w * float(self.area.sum()) / H_FG
+        self.w_initial = float(saturation_humidity_ratio(24.0, 101325.0) * p.indoor_rh / 100.0)
+        self.infiltration_now = self.infiltration_flow.sum() * np.where(
+            self.available > 0, p.infiltration_fraction_hvac_on, 1.0)  # m3/s per floor
+        self.air_volume = float(self.area.sum()) * p.ceiling_height * p.moisture_capacity_multiplier  # per floor
         self.min_flow = p.min_flow_fraction * self.design_flow  # m3/s per zone
         self.oa_fraction = min(self.oa_flow.sum() / self.min_flow.sum(), 1.0)  # at minimum flow
         self.condenser_temp = np.maximum(self.t_wb + p.tower_approach, p.condenser_min)
+        # Lights and plug loads of the building [W] (not HVAC; reported for the total building electricity).
+        self.lights_plug_power = p.n_floors * (light * p.lights + equip * p.plug) * float(self.area.sum())
+        # Constant-speed primary pumps per running chiller: design flow x head / efficiency [W].
+        q = p.chiller_capacity
+        self.chw_pump_power = q / (1000.0 * 4186.0 * p.chw_delta_t) * p.pump_head / p.pump_efficiency
+        self.cw_pump_power = (q * (1.0 + 1.0 / p.chiller_cop) / (1000.0 * 4186.0 * p.cw_delta_t) * p.pump_head
+                              / p.pump_efficiency)
+        self.tower_fan_power = p.tower_fan_fraction * q * (1.0 + 1.0 / p.chiller_cop)
 
     # ------------------------------------------------------------------ dynamics
     def fan_power(self, flow_fraction: float) -> float:
@@ -284,13 +300,18 @@ class ReducedOrderOffice:
         return self.p.n_floors * self.fan_design_power * (c[0] + f * (c[1] + f * (c[2] + f * c[3])))
 
     def step(self, k: int, t_air: np.ndarray, t_mass: np.ndarray, setpoint: np.ndarray, substeps: int,
-             cooling: bool = True) -> StepResult:
+             cooling: bool = True, w_in: float | None = None) -> StepResult:
         """Integrate one control step.
 
-        With ``cooling=True`` ideal thermostats remove the sensible load ``Q_cool`` that holds each air node at
-        its set-point (up to capacity); the VAV boxes supply 12.8 C air at ``max(min flow, Q_cool / dT)``, and
-        electric reheat offsets the minimum-flow air's excess cooling. With ``cooling=False`` (chillers off) the
-        air handlers, while scheduled, supply uncooled mixed air plus fan heat at minimum flow.
+        With ``cooling=True`` (chilled water available) the air handlers, while scheduled, supply air at the fixed
+        supply-air temperature to cooling-only VAV boxes: each box takes the flow that holds its zone at the
+        cooling set-point, but never less than the minimum flow, so a zone whose load is below the minimum flow's
+        cooling floats below its set-point (the dead band) down to the heating set-point, which electric
+        baseboards hold. Outside the scheduled hours a night cycle supplies the flow the zones' cooling needs
+        (no outdoor air, no minimum flow). With ``cooling=False`` (chillers off) the scheduled air handlers supply
+        uncooled mixed air plus fan heat at minimum flow. The coil removes the sensible load and the moisture that
+        condenses when the mixed air is cooled to the saturated supply-air state; the building's humidity ratio is
+        one well-mixed node (people's latent gains, infiltration, outdoor air, coil dehumidification).
 
         :param k: time index (step of the year; wrapped modulo the year)
         :param t_air: zone air temperatures [C], shape ``(5,)``
@@ -298,10 +319,12 @@ class ReducedOrderOffice:
         :param setpoint: zone cooling set-points [C], shape ``(5,)``
         :param substeps: Euler substeps per control step
         :param cooling: whether chilled water is available
+        :param w_in: indoor humidity ratio at the step's start [kg/kg] (``None``: the initial indoor humidity)
         :return: the state at the end of the step and the step-mean loads and air-side powers
         """
         k = k % self.n_steps_year
         p = self.p
+        w0 = self.w_initial if w_in is None else float(w_in)
         dt = self.step_seconds / substeps
         to = self.t_out[k]
         g_a, g_m = self.gain_air[k], self.gain_mass[k]
@@ -310,9 +333,18 @@ class ReducedOrderOffice:
         available = self.available[k] > 0
         ca_dt = self.c_a / dt
         ta, tm = t_air, t_mass
+        # Warmest-zone supply-air reset (EnergyPlus SetpointManager:Warmest): the warmest supply temperature
+        # with which every zone's predicted sensible load (at its set-point, from the step's start state) is
+        # met at its design flow, within [supply_air_temp, supply_air_temp_max].
+        sp = np.asarray(setpoint, dtype=np.float64)
+        q_pred = g_a + h_ao * (to - sp) + self.h_am * (tm - sp) + self.k_matrix @ sp
+        t_sa = float(np.clip(np.min(sp - q_pred / self.design_conductance), p.supply_air_temp,
+                             max(p.supply_air_temp_max, p.supply_air_temp)))
         qc_sum = np.zeros(5)
         qh_sum = np.zeros(5)
         ta_sum = np.zeros(5)
+        # Minimum-flow conductance of the VAV boxes [W/K] (chilled supply air while the air handlers run).
+        h_min = RHO_AIR * CP_AIR * self.min_flow if (cooling and available) else None
         # Uncooled supply air (chillers off, air handlers scheduled): mixed air + fan heat at minimum flow.
         supply_off = (not cooling) and available
         if supply_off:
@@ -326,13 +358,18 @@ class ReducedOrderOffice:
                 t_sup = (1.0 - x) * float(w_ret @ ta) + x * to + dt_fan
                 q_other = q_other + h_sup * (t_sup - ta)
             ta_free = ta + q_other / ca_dt
-            if cooling:
+            if h_min is not None:
+                # Cooling that holds the set-point, at least the minimum flow's (implicit in the end temperature).
+                q_min = np.maximum(h_min * (ta_free - t_sa) / (1.0 + h_min / ca_dt), 0.0)
+                qc = np.minimum(np.maximum(ca_dt * (ta_free - setpoint), q_min), np.maximum(self.q_cool_max, q_min))
+            elif cooling:
                 qc = np.clip(ca_dt * (ta_free - setpoint), 0.0, self.q_cool_max)
             else:
                 qc = np.zeros(5)
-            qh = np.clip(ca_dt * (hsp - ta_free), 0.0, self.q_heat_max)
+            ta_cooled = ta_free - qc / ca_dt
+            qh = np.clip(ca_dt * (hsp - ta_cooled), 0.0, self.q_heat_max)
             tm = tm + (g_m + self.h_am * (ta - tm) + self.h_wall * (to - tm)) * (dt / self.c_m)
-            ta = ta_free + (qh - qc) / ca_dt
+            ta = ta_cooled + qh / ca_dt
             qc_sum += qc
             qh_sum += qh
             ta_sum += ta
@@ -343,33 +380,61 @@ class ReducedOrderOffice:
         demand = float(qc_mean.sum()) * nf
         fan = 0.0
         coil = 0.0
+        latent = 0.0
+        w_out = float(self.w_out[k])
+        v_sup = 0.0  # supply air flow through the zones [m3/s per floor]
+        w_sup_target: float | None = w0  # humidity ratio of the supply air (None: uncooled mixed air)
+        x_sup = 0.0  # outdoor-air fraction of the supply air
         if cooling and (available or demand > 0.0):
-            # Supply-air temperature reset: 12.8 C while some zone needs at least sat_reset_load of its capacity,
-            # up to sat_reset_max as the largest part-load ratio falls to zero.
-            plr_max = float(np.max(qc_mean / self.q_cool_max))
-            t_sa = p.supply_air_temp + (p.sat_reset_max - p.supply_air_temp) * max(1.0 - plr_max / p.sat_reset_load,
-                                                                                    0.0)
-            # VAV boxes: the flow that meets the sensible load at the reset supply-air temperature, at least the
-            # minimum flow while scheduled (a night cycle runs at the flow the load needs). The zones receive
-            # exactly their sensible load (the reset and the boxes avoid overcooling; no reheat is modelled).
+            # VAV boxes: the flow that meets the sensible load at the supply-air temperature, at least the
+            # minimum flow while scheduled (a night cycle runs at the flow the load needs).
             dt_air = np.maximum(ta_mean - t_sa, 1.0)
-            v_min = self.min_flow if available else 0.02 * self.design_flow
+            v_min = self.min_flow if available else np.zeros(5)
             flow = np.clip(qc_mean / (RHO_AIR * CP_AIR * dt_air), v_min, self.design_flow)
             v = float(flow.sum())
             fan = self.fan_power(v / float(self.design_flow.sum()))
             v_oa = min(float(self.oa_flow.sum()), v) if available else 0.0
             x = v_oa / v
             t_ret = float(flow @ ta_mean) / v
-            w_mix = (1.0 - x) * self.w_in + x * self.w_out[k]
-            pws_sa = 610.94 * np.exp(17.625 * t_sa / (t_sa + 243.04))
-            w_sa = min(w_mix, 0.621945 * pws_sa / (101325.0 - pws_sa))
+            w_mix = (1.0 - x) * w0 + x * w_out
+            w_sa = min(w_mix, float(saturation_humidity_ratio(t_sa, self.pressure[k])))
             oa_sensible = RHO_AIR * CP_AIR * v_oa * (to - t_ret)
             latent = RHO_AIR * v * (w_mix - w_sa) * H_FG
             coil = max(demand + nf * (oa_sensible + latent) + fan, 0.0)
+            v_sup = v
+            w_sup_target = w_sa if w_mix > w_sa else None  # None: no condensation, supply = mixed air
+            x_sup = x
         elif supply_off:
             fan = self.fan_power(p.min_flow_fraction)
+            v_sup = float(self.min_flow.sum())
+            w_sup_target = None
+            x_sup = self.oa_fraction
+        # Building humidity ratio (one node per floor, exact over the step): rho Vol dw/dt = A - B w.
+        v_inf = float(self.infiltration_now[k])
+        a_lin = self.people_moisture[k] + RHO_AIR * v_inf * w_out
+        b_lin = RHO_AIR * v_inf
+        if v_sup > 0.0:
+            if w_sup_target is None:  # supply = mixed air: only the outdoor-air part exchanges moisture
+                a_lin += RHO_AIR * v_sup * x_sup * w_out
+                b_lin += RHO_AIR * v_sup * x_sup
+            else:
+                a_lin += RHO_AIR * v_sup * w_sup_target
+                b_lin += RHO_AIR * v_sup
+        decay = np.exp(-b_lin * self.step_seconds / (RHO_AIR * self.air_volume))
+        w_end = a_lin / b_lin + (w0 - a_lin / b_lin) * decay
         return StepResult(t_air=ta, t_mass=tm, q_cool=nf * qc_mean, q_heat=nf * qh_mean, coil_load=coil,
-                          fan_power=fan, heating_power=nf * float(qh_mean.sum()), extra={"demand": demand})
+                          fan_power=fan, heating_power=nf * float(qh_mean.sum()), w_in=float(w_end),
+                          extra={"demand": demand, "latent": nf * latent, "supply_air_temp": t_sa})
+
+    def indoor_rh(self, t_air: np.ndarray, w_in: float) -> np.ndarray:
+        """Relative humidity of the zones [%] from the building's humidity ratio.
+
+        :param t_air: zone air temperatures [C], shape ``(5,)``
+        :param w_in: humidity ratio [kg/kg]
+        :return: shape ``(5,)``
+        """
+        pw = w_in * 101325.0 / (0.621945 + w_in)
+        return np.clip(100.0 * pw / _saturation_pressure(t_air), 0.0, 100.0)
 
     def chiller_power(self, k: int, load: float) -> tuple[float, float, float, int]:
         """Electric power of the chillers, pumps and tower fans meeting a coil load.
@@ -390,8 +455,25 @@ class ReducedOrderOffice:
         eir_t = max(1.0 + p.chiller_eir_slope * (self.condenser_temp[k % self.n_steps_year] - p.condenser_reference),
                     0.5)
         chiller = n_on * p.chiller_capacity / p.chiller_cop * eir_t * (a[0] + plr_eff * (a[1] + plr_eff * a[2]))
-        pumps = n_on * (p.chw_pump_power + p.cw_pump_power)
+        pumps = n_on * (self.chw_pump_power + self.cw_pump_power)
         rejected = min(load, n_on * p.chiller_capacity) + chiller
         rejected_design = n_on * p.chiller_capacity * (1.0 + 1.0 / p.chiller_cop)
-        tower = n_on * p.tower_fan_power * min(rejected / rejected_design, 1.0) ** 3
+        tower = n_on * self.tower_fan_power * min(rejected / rejected_design, 1.0) ** 3
         return chiller, pumps, tower, n_on
+
+
+def _saturation_pressure(t: np.ndarray | float) -> np.ndarray:
+    """Saturation vapour pressure over water [Pa] (Magnus formula, as in ``weather.humidity_ratio``)."""
+    t = np.asarray(t, dtype=np.float64)
+    return 610.94 * np.exp(17.625 * t / (t + 243.04))
+
+
+def saturation_humidity_ratio(t: np.ndarray | float, pressure: np.ndarray | float) -> np.ndarray:
+    """Humidity ratio of saturated air [kg/kg].
+
+    :param t: temperature [C], any shape
+    :param pressure: pressure [Pa], broadcastable with ``t``
+    :return: broadcast shape
+    """
+    pws = _saturation_pressure(t)
+    return 0.621945 * pws / (np.asarray(pressure, dtype=np.float64) - pws)
