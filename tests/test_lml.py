@@ -138,6 +138,19 @@ def test_large_offset_and_scale_keep_accuracy() -> None:
         assert (y.double().sum(-1) - 2_000).abs().max().item() <= tol
 
 
+@pytest.mark.parametrize("n, k", [(100_000, 30_000), (100_000, 99_999), (2_000, 600)])
+def test_float32_rounding_does_not_bias_row_sums(n: int, k: int) -> None:
+    # Identical entries all round the same way (k / n = 0.3 is not a float32), and entries within half an ulp
+    # of 1 all round to 1: the row sums would be off by up to n * ulp / 2 without the re-rounding.
+    x = torch.cat([torch.zeros(1, n), _scores(1, n, scale=3.0, seed=n + 1, dtype=torch.float32)])
+    y = lml(x, k, 1.0)
+    assert (y.double().sum(-1) - k).abs().max().item() <= 1e-5
+    # The float64 solve to the same tolerance is the exact value the float32 output rounds (same operations).
+    exact = lml(x.double(), k, 1.0, eps=1e-6)
+    ulp = torch.nextafter(y, torch.full_like(y, 2.0)) - y
+    assert torch.all((y.double() - exact).abs() <= ulp.double())  # still a faithful rounding
+
+
 def test_non_integer_k() -> None:
     x = _scores(3, 9, seed=10)
     for k in (1.0, 1.5, 4.25, 8.9):

@@ -19,8 +19,8 @@ How it is computed (details in ``docs/lml.md``):
   every ``n`` (``nu_lo = -z_(k) - log(n - k)``, ``nu_hi = -z_(k+1) + log(k)`` for integer ``k``);
 * safeguarded Newton on ``g`` (bisection whenever a Newton step leaves the current bracket, which
   shrinks after every evaluation), all rows at once, always in float64 on scores centred at
-  ``x_(k)`` (float32 inputs are solved to ``|sum - k| <= 1e-6`` and cast back, with a correction
-  of the rounding bias where the cast would shift a sum by more than its noise);
+  ``x_(k)`` (float32 inputs are solved to ``|sum - k| <= 1e-6`` and cast back; where the rounding
+  would shift a row sum by more than its noise, some entries are rounded to their other neighbour);
 * the backward pass is the closed form of implicit differentiation, never autograd through the
   iterations.
 """
@@ -39,8 +39,6 @@ __all__ = ["LML", "lml"]
 
 # Off the CPU, a convergence check is a host sync: check only every few iterations there.
 _CHECK_EVERY_ACCELERATOR = 3
-# Most corrections of the rounding bias of a float32 (or half) output.
-_ROUNDING_STEPS = 4
 
 
 def _check_inputs(x: Tensor, k: float, tau: float, eps: float | None, max_iter: int) -> None:
@@ -176,27 +174,35 @@ def _lml_forward(x: Tensor, k: float, tau: float, eps: float | None, max_iter: i
     if x.dtype == f64:
         return y
     out = y.to(x.dtype)
-    # Rounding to float32 can bias a row sum: entries within half an ulp of 1 round up to exactly 1 (k close to
-    # n, n large). A few Newton steps on the sum of the *rounded* output (a monotone staircase) remove the bias;
-    # only a bias above the rounding noise (std <= 2^-24 sqrt(n / 12)) is worth chasing.
+    # Rounding to float32 moves each entry by up to half an ulp, and the errors can add up in one direction
+    # (identical entries; entries within half an ulp of 1, which all round to exactly 1). Where the sum of the
+    # rounded row is off by more than the rounding noise (std <= 2^-24 sqrt(n / 12)), round some entries to
+    # their other float neighbour instead (still within one ulp of the exact value).
     out_eps = torch.finfo(x.dtype).eps
     out_tol = max(tol, out_eps * math.sqrt(n))
     if n * out_eps / 2 <= out_tol:  # even the worst-case total rounding error is harmless
         return out
-    for step_no in range(_ROUNDING_STEPS + 1):
-        # Sum of the rounding errors, exact in float64; z's memory is the scratch (rebuilt below if needed).
-        r = (k - s) - z.copy_(out).sub_(y).sum(-1)
-        fix = r.abs() > out_tol
-        if step_no == _ROUNDING_STEPS or not bool(fix.any()):
-            break
-        dg = s - torch.linalg.vector_norm(y, dim=-1).square()
-        step = torch.minimum(torch.maximum(nu + r / dg, lo), hi)
-        nu = torch.where(fix & (dg > 0), step, nu)
-        _centred(x, centre, tau, out=z)
-        y = fill64(nu)
-        s = y.sum(-1)
-        out.copy_(y)
+    r = (k - s) - z.copy_(out).sub_(y).sum(-1)  # k - sum(out), exact in float64 (z's memory is the scratch)
+    fix = r.abs() > out_tol
+    if bool(fix.any()):
+        out = _rebalance(out, y, r, fix)
     return out
+
+
+def _rebalance(out: Tensor, y: Tensor, r: Tensor, rows: Tensor) -> Tensor:
+    """Re-round entries of ``out`` (``... x N``, low precision) so that each selected row sums closer to ``k``.
+
+    An entry moves to its next float towards the missing mass ``r = k - sum(out)`` (``...``) only if the exact
+    value ``y`` (float64) lies between the two floats, so every entry stays a faithful rounding of ``y``.
+    Entries are taken in index order until their gains add up to ``|r|`` (within half a gain).
+    """
+    up = (r > 0).unsqueeze(-1)
+    moved = torch.nextafter(out, torch.where(up, 2.0, -1.0).to(out.dtype).expand_as(out))
+    out64, moved64 = out.double(), moved.double()
+    candidate = torch.where(up, out64 <= y, out64 >= y) & (moved64 >= 0) & (moved64 <= 1) & rows.unsqueeze(-1)
+    gain = torch.where(candidate, (moved64 - out64).abs(), 0.0)
+    take = candidate & (gain.cumsum(-1) - 0.5 * gain < r.abs().unsqueeze(-1))
+    return torch.where(take, moved, out)
 
 
 def _lml_vjp(y: Tensor, grad_y: Tensor, tau: float) -> Tensor:
