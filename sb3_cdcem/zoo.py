@@ -648,6 +648,15 @@ def safe_experiment_manager() -> type:
                     log_path=self.save_path, eval_freq=self.eval_freq, deterministic=self.deterministic_eval,
                 ))
 
+        def hyperparameters_optimization(self) -> None:
+            try:
+                super().hyperparameters_optimization()
+            except ImportError as error:  # rl-zoo3 writes its CSV report with pandas, not a dependency of the zoo
+                if "pandas" not in str(error):
+                    raise
+                print(f"The trials are stored, but rl-zoo3's report needs pandas ({error}); "
+                      "pip install pandas to get report_*.csv / .pkl.")
+
         def objective(self, trial: optuna.Trial) -> float:
             limit = self.cost_limit
             stored = trial.study.user_attrs.get("objective_cost_limit")
