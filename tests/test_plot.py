@@ -1,0 +1,62 @@
+"""python -m sb3_cdcem.plot on real TensorBoard runs and monitor CSVs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib")
+pytest.importorskip("tensorboard")
+
+from sb3_cdcem import PPOLagrangian  # noqa: E402
+from sb3_cdcem.plot import aggregate, find_runs, main  # noqa: E402
+from sb3_cdcem.zoo import make_cost_vec_env  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Two seeds of PPO-Lagrangian on SafeHazardPoint-v0 with TensorBoard logs and monitor CSVs."""
+    root = tmp_path_factory.mktemp("plot")
+    for seed in (1, 2):
+        env = make_cost_vec_env("SafeHazardPoint-v0", n_envs=2, seed=seed,
+                                monitor_dir=str(root / "logs" / "ppo_lagrangian" / f"SafeHazardPoint-v0_{seed}"))
+        model = PPOLagrangian("MlpPolicy", env, n_steps=100, batch_size=100, n_epochs=1, cost_limit=2.0, seed=seed,
+                              tensorboard_log=str(root / "tb"))
+        model.learn(800)
+        env.close()
+    return root
+
+
+def test_plot_writes_png_from_tensorboard_runs(runs: Path, tmp_path: Path) -> None:
+    found = find_runs(str(runs / "tb"))
+    assert [r.label for r in found] == ["PPOLagrangian", "PPOLagrangian"]
+    (curve,) = aggregate(found, points=20)
+    assert curve.n_runs == 2 and curve.steps.shape == (20,)
+    stacked = np.stack([np.interp(curve.steps, r.steps, r.costs) for r in found])
+    np.testing.assert_allclose(curve.cost_mean, stacked.mean(axis=0))
+    assert np.all(curve.cost_low <= curve.cost_mean) and np.all(curve.cost_mean <= curve.cost_high)
+    out = main([str(runs / "tb"), "-o", str(tmp_path / "tb.png"), "--cost-limit", "2", "--title", "t"])
+    data = Path(out).read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_plot_monitor_csvs_with_labels(runs: Path, tmp_path: Path) -> None:
+    found = find_runs(str(runs / "logs"), source="monitor", window=3)
+    assert {r.label for r in found} == {"ppo_lagrangian"} and len(found) == 2
+    # 2 envs x 800 steps / 100-step episodes: 8 episodes per run, steps are cumulative episode lengths
+    assert found[0].steps[-1] == 800 and len(found[0].steps) == 8
+    relabelled = find_runs(f"PPO-Lag={runs / 'logs'}", source="monitor")
+    assert {r.label for r in relabelled} == {"PPO-Lag"}
+    out = main([f"A={runs / 'logs'}", f"B={runs / 'tb'}", "-o", str(tmp_path / "both.png"), "--spread", "minmax"])
+    assert Path(out).stat().st_size > 10_000
+
+
+def test_plot_bad_inputs(tmp_path: Path, runs: Path) -> None:
+    with pytest.raises(SystemExit, match="not a folder"):
+        main([str(tmp_path / "missing")])
+    with pytest.raises(SystemExit, match="No TensorBoard event files"):
+        main([str(tmp_path), "--source", "tensorboard"])
+    with pytest.raises(SystemExit, match="has no eval/mean_reward"):
+        main([str(runs / "tb"), "--metric", "eval", "-o", str(tmp_path / "x.png")])
