@@ -56,8 +56,13 @@ HVAC_AVAILABLE = np.stack([  # air handlers run (minimum flow, outdoor air) in t
     _table((0, 6, 0.0), (6, 18, 1.0), (18, 24, 0.0)),
     _table((0, 24, 0.0)),
 ])
-OCCUPIED_THRESHOLD = 0.1
-"""Occupancy fraction from which an hour counts as occupied for the comfort constraint."""
+OCCUPIED_THRESHOLD = 0.5
+"""Occupancy fraction from which an hour counts as occupied for the comfort constraint.
+
+0.5 makes the occupied hours the office's core hours (weekdays 08:00-18:00 on the DOE schedule, when
+most occupants are in), the hours in which the paper judges comfort. With 0.1 the early-morning and
+late-evening hours (10-20 % occupancy) would count too, where the 30 % minimum VAV flow overcools
+perimeter zones after cool nights under the default schedule."""
 
 
 def day_type(weekday: np.ndarray | int) -> np.ndarray:
