@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> None:
     prepare_study(rest)
     import rl_zoo3.train as zoo_train
 
-    zoo_train.ExperimentManager = functools.partial(  # type: ignore[misc]
+    zoo_train.ExperimentManager = functools.partial(  # type: ignore[misc, assignment]
         safe_experiment_manager(), cost_limit=cost_limit)
     sys.argv = [sys.argv[0], *rest]
     zoo_train.train()

@@ -229,7 +229,7 @@ def make_cost_vec_env(
 
         return _init
 
-    cls = vec_env_cls or DummyVecEnv
+    cls: Any = vec_env_cls or DummyVecEnv
     vec_env = cls([thunk(start_index + i) for i in range(n_envs)], **(vec_env_kwargs or {}))
     vec_env.seed(seed)
     return vec_env
@@ -582,9 +582,9 @@ def register_with_zoo() -> None:
     for name in ZOO_ALGOS:
         zoo_utils.ALGOS[name] = algorithm_class(name)  # type: ignore[assignment]
         hyperparams_opt.HYPERPARAMS_SAMPLER[name] = SAMPLERS[name]
-        hyperparams_opt.HYPERPARAMS_CONVERTER[name] = CONVERTERS[name]
+        hyperparams_opt.HYPERPARAMS_CONVERTER[name] = CONVERTERS[name]  # type: ignore[assignment]
     exp_manager.make_vec_env = make_cost_vec_env  # type: ignore[assignment]
-    exp_manager.TrialEvalCallback = CostTrialEvalCallback  # type: ignore[misc]
+    exp_manager.TrialEvalCallback = CostTrialEvalCallback  # type: ignore[misc, assignment]
 
 
 _MANAGER_CLASS: type | None = None
