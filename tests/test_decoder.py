@@ -34,7 +34,7 @@ def test_action_decoder_shapes_bounds_and_gradients() -> None:
 
 def test_action_decoder_reference_and_trainable() -> None:
     th.manual_seed(0)
-    dec = ActionDecoder(2, 2, 3, LOW, HIGH, hidden_sizes=(16,), activation=th.nn.Tanh)
+    dec = ActionDecoder(2, 2, 3, LOW, HIGH, hidden_sizes=(16,), activation=th.nn.Tanh, hold_gain=0.0)
     z = th.randn(7, 4)
     h = th.tanh(z @ dec.net[0].weight.T + dec.net[0].bias) @ dec.net[2].weight.T + dec.net[2].bias
     expected = th.tensor([0.0, 50.0]) + th.tensor([1.0, 50.0]) * (1 - 1e-6) * th.tanh(h).reshape(7, 3, 2)
@@ -48,6 +48,18 @@ def test_action_decoder_reference_and_trainable() -> None:
         loss.backward()
         opt.step()
     assert loss.item() < 1e-3
+
+
+def test_untrained_decoder_is_the_held_coarse_plan() -> None:
+    dec = ActionDecoder(2, 2, 5, LOW, HIGH, hidden_sizes=(16,))
+    z = th.tensor([[0.5, -0.2, -1.0, 0.3]])
+    # Latent step 0 covers actions 0-2 (floor(t * 2 / 5) = 0, 0, 0, 1, 1), latent step 1 the rest.
+    coarse = th.tensor([[0.5, -0.2]] * 3 + [[-1.0, 0.3]] * 2)
+    expected = th.tensor([0.0, 50.0]) + th.tensor([1.0, 50.0]) * (1 - 1e-6) * th.tanh(2.0 * coarse)
+    th.testing.assert_close(dec(z)[0], expected)
+    # Training moves away from it: the last layer gets a gradient.
+    dec(z).sum().backward()
+    assert dec.net[-1].weight.grad.abs().sum() > 0
 
 
 def test_identity_decoder() -> None:

@@ -40,7 +40,12 @@ def _bounds(
 class ActionDecoder(nn.Module):
     """MLP decoder ``z (H_l * A) -> actions (H x A)`` squashed strictly inside the action bounds.
 
-    ``a = center + half_range * (1 - 1e-6) * tanh(mlp(z))``.
+    ``a = center + half_range * (1 - 1e-6) * tanh(hold_gain * hold(z) + mlp(z))``, where ``hold(z)``
+    holds latent step ``i`` over actions ``floor(i * H_l / H)`` (a zero-order hold of the latent plan
+    read as coarse actions) and the MLP's last layer starts at zero. An untrained decoder is thus the
+    coarse plan itself, every action sequence of that coarse family is reachable from the first step
+    of training, and the MLP learns a residual embedding on top (with ``hold_gain=0`` it is a plain MLP,
+    whose random initial image of the latent cube is a narrow set of action sequences).
 
     :param latent_horizon: latent plan length ``H_l``
     :param action_dim: action size ``A``
@@ -63,6 +68,7 @@ class ActionDecoder(nn.Module):
         action_high: np.ndarray | th.Tensor,
         hidden_sizes: tuple[int, ...] = (256, 256),
         activation: type[nn.Module] = nn.SiLU,
+        hold_gain: float = 2.0,
     ) -> None:
         super().__init__()
         if latent_horizon < 1 or action_dim < 1 or horizon < 1:
@@ -80,6 +86,12 @@ class ActionDecoder(nn.Module):
             size = hidden
         layers.append(nn.Linear(size, horizon * action_dim))
         self.net = nn.Sequential(*layers)
+        self.hold_gain = float(hold_gain)
+        if self.hold_gain:
+            nn.init.zeros_(layers[-1].weight)
+            nn.init.zeros_(layers[-1].bias)
+        # Latent step of each action step: floor(t * H_l / H).
+        self.register_buffer("hold_index", (th.arange(horizon) * latent_horizon) // horizon)
 
     @property
     def latent_dim(self) -> int:
@@ -94,9 +106,11 @@ class ActionDecoder(nn.Module):
         """
         if z.shape[-1] != self.latent_dim:
             raise ValueError(f"Latent plans must end with latent_dim={self.latent_dim}, got shape {tuple(z.shape)}.")
-        out = _SQUASH * th.tanh(self.net(z))
-        out = out.reshape(*z.shape[:-1], self.horizon, self.action_dim)
-        return self.center + self.half_range * out
+        pre = self.net(z).reshape(*z.shape[:-1], self.horizon, self.action_dim)
+        if self.hold_gain:
+            coarse = z.reshape(*z.shape[:-1], self.latent_horizon, self.action_dim)
+            pre = pre + self.hold_gain * coarse.index_select(-2, self.hold_index)
+        return self.center + self.half_range * (_SQUASH * th.tanh(pre))
 
 
 class IdentityDecoder(nn.Module):

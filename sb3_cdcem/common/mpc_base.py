@@ -101,7 +101,7 @@ class BaseMPC(BaseAlgorithm):
         n_elites: int = 50,
         n_iterations: int = 5,
         kappa: float | None = 1.0,
-        alpha: float = 0.5,
+        alpha: float = 0.3,
         constraint_mode: str = "soft",
         cost_threshold: float = 0.1,
         momentum: float = 0.1,
@@ -127,7 +127,7 @@ class BaseMPC(BaseAlgorithm):
         cost_lr: float = 1e-3,
         reward_lr: float = 1e-3,
         decoder_gradient_steps: int = 10,
-        decoder_batch_size: int = 16,
+        decoder_batch_size: int = 8,
         decoder_n_samples: int = 100,
         decoder_n_elites: int = 10,
         decoder_kappa: float = 1.0,
@@ -357,7 +357,7 @@ class BaseMPC(BaseAlgorithm):
         total_timesteps: int,
         callback: MaybeCallback = None,
         log_interval: int = 4,
-        tb_log_name: str = "run",
+        tb_log_name: str | None = None,
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfBaseMPC:
@@ -366,13 +366,13 @@ class BaseMPC(BaseAlgorithm):
         :param total_timesteps: environment steps to train for
         :param callback: SB3 callback(s); ``on_step`` returning False stops training
         :param log_interval: episodes between two log dumps
-        :param tb_log_name: name of the TensorBoard run
+        :param tb_log_name: name of the TensorBoard run (default: the class name, as SB3 does)
         :param reset_num_timesteps: reset the step counter (False continues a run)
         :param progress_bar: show a progress bar (tqdm and rich)
         :return: the trained model
         """
         total_timesteps, callback = self._setup_learn(
-            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+            total_timesteps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
         )
         assert self.env is not None
         if reset_num_timesteps:
@@ -464,7 +464,7 @@ class BaseMPC(BaseAlgorithm):
         try:
             for _ in range(self.decoder_gradient_steps):
                 obs = self.replay_buffer.sample(self.decoder_batch_size).observations.float()
-                z_hat, _ = policy.plan(obs, None, planner=self.decoder_planner, generator=generator)
+                z_hat, _ = policy.plan(obs, None, planner=self.decoder_planner, generator=generator, checkpoint=True)
                 ret, cost = policy.evaluate(obs, z_hat.unsqueeze(1), generator)  # B x 1 each
                 objective = (ret - self.decoder_cost_weight * cost).mean()
                 policy.decoder_optimizer.zero_grad()

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+import torch.utils.checkpoint
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import Schedule
@@ -48,6 +49,7 @@ class MPCPolicy(BasePolicy):
     :param cost_hidden: hidden sizes of the constraint-cost classifier
     :param reward_hidden: hidden sizes of the reward model
     :param decoder_hidden: hidden sizes of the action decoder
+    :param decoder_hold_gain: gain of the decoder's zero-order-hold skip connection (0: a plain MLP)
     :param dynamics_lr: Adam learning rate of the dynamics ensemble
     :param cost_lr: Adam learning rate of the cost model
     :param reward_lr: Adam learning rate of the reward model
@@ -75,6 +77,7 @@ class MPCPolicy(BasePolicy):
         cost_hidden: tuple[int, ...] = (128, 128),
         reward_hidden: tuple[int, ...] = (128, 128),
         decoder_hidden: tuple[int, ...] = (256, 256),
+        decoder_hold_gain: float = 2.0,
         dynamics_lr: float = 1e-3,
         cost_lr: float = 1e-3,
         reward_lr: float = 1e-3,
@@ -109,7 +112,8 @@ class MPCPolicy(BasePolicy):
         self._init_kwargs = dict(
             horizon=horizon, latent_horizon=latent_horizon, ensemble_size=ensemble_size, n_model_elites=n_model_elites,
             dynamics_hidden=dynamics_hidden, cost_hidden=cost_hidden, reward_hidden=reward_hidden,
-            decoder_hidden=decoder_hidden, dynamics_lr=dynamics_lr, cost_lr=cost_lr, reward_lr=reward_lr,
+            decoder_hidden=decoder_hidden, decoder_hold_gain=decoder_hold_gain,
+            dynamics_lr=dynamics_lr, cost_lr=cost_lr, reward_lr=reward_lr,
             learn_cost=learn_cost, learn_reward=learn_reward, n_particles=n_particles, propagation=propagation,
             cost_aggregation=cost_aggregation, gamma=gamma, init_std=init_std, warm_start=warm_start,
         )
@@ -130,7 +134,9 @@ class MPCPolicy(BasePolicy):
             scale = th.as_tensor(np.tile((high - low) / 2.0, horizon), dtype=th.float32)
             self.register_buffer("latent_centre", th.as_tensor(np.tile((high + low) / 2.0, horizon), dtype=th.float32))
         else:
-            self.decoder = ActionDecoder(latent_horizon, act_dim, horizon, low, high, hidden_sizes=decoder_hidden)
+            self.decoder = ActionDecoder(
+                latent_horizon, act_dim, horizon, low, high, hidden_sizes=decoder_hidden, hold_gain=decoder_hold_gain
+            )
             dim = latent_horizon * act_dim
             self.register_buffer("latent_low", -th.ones(dim))
             self.register_buffer("latent_high", th.ones(dim))
@@ -226,6 +232,7 @@ class MPCPolicy(BasePolicy):
         mean: th.Tensor | None = None,
         planner: CEMConfig | None = None,
         generator: th.Generator | None = None,
+        checkpoint: bool = False,
     ) -> tuple[th.Tensor, CEMInfo]:
         """Solve for the latent plan from each observation (differentiable when gradients are enabled).
 
@@ -233,6 +240,8 @@ class MPCPolicy(BasePolicy):
         :param mean: initial means ``B x D`` (warm start), or None to start from the centre
         :param planner: planner settings (default: the acting planner)
         :param generator: noise generator (default: the policy's)
+        :param checkpoint: keep only each planner iteration's samples and scores for the backward pass and
+            recompute the rollouts there (gradient checkpointing): memory of one iteration instead of M
         :return: latent plan means ``B x D`` and the planner's diagnostics
         """
         config = planner if planner is not None else self.planner
@@ -244,8 +253,29 @@ class MPCPolicy(BasePolicy):
         # iterations compare plans under the same model randomness (and the draws cost once, not M times).
         shape = (self.horizon, self.n_particles * obs.shape[0] * config.n_samples, self.obs_dim)
         noise = th.randn(shape, generator=gen, device=gen.device, dtype=obs.dtype).to(obs.device)
+
+        def objective(z: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+            if not (checkpoint and th.is_grad_enabled()):
+                return self.evaluate(obs, z, gen, noise)
+            # The recomputation in the backward pass must draw what the forward pass drew (ts1 members).
+            saved, calls = gen.get_state(), [0]
+
+            def run(z_: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+                calls[0] += 1
+                if calls[0] == 1:
+                    return self.evaluate(obs, z_, gen, noise)
+                current = gen.get_state()
+                gen.set_state(saved)
+                try:
+                    return self.evaluate(obs, z_, gen, noise)
+                finally:
+                    gen.set_state(current)
+
+            out = torch.utils.checkpoint.checkpoint(run, z, use_reentrant=False)
+            return out[0], out[1]
+
         result = cem_optimize(
-            lambda z: self.evaluate(obs, z, gen, noise), mean, std, config, lower=self.latent_low,
+            objective, mean, std, config, lower=self.latent_low,
             upper=self.latent_high, maximize=True, generator=gen, return_info=True,
         )
         assert isinstance(result, tuple)

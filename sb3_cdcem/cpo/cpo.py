@@ -322,7 +322,7 @@ class CPO(ConstrainedOnPolicyMixin, OnPolicyAlgorithm):  # type: ignore[misc]
             _init_setup_model=False,
             supported_action_spaces=None,
         )
-        if self.action_space is not None:
+        if getattr(self, "action_space", None) is not None:
             check_action_space(self.action_space, "CPO", (spaces.Box, spaces.Discrete))
         checks = {"target_kl": target_kl, "batch_size": batch_size, "cg_iters": cg_iters,
                   "line_search_max_iter": line_search_max_iter, "n_critic_epochs": n_critic_epochs}

@@ -42,7 +42,7 @@ class MPCCDCEM(BaseMPC):
         learning_rate: float | Schedule = 1e-4,
         latent_horizon: int | None = 4,
         kappa: float | None = 1.0,
-        alpha: float = 0.5,
+        alpha: float = 0.3,
         constraint_mode: str = "soft",
         **kwargs: Any,
     ) -> None:
