@@ -214,3 +214,13 @@ def test_folded_forward_matches_reference(hidden: tuple[int, ...]) -> None:
     mean, std = model._forward_folded(o, a, members)
     assert th.allclose(mean, ref_mean, atol=1e-10)
     assert th.allclose(std, th.exp(0.5 * ref_logvar), atol=1e-10)
+    with th.no_grad():  # the in-place variant
+        mean, std = model._forward_folded(o, a, members)
+    assert th.allclose(mean, ref_mean, atol=1e-10)
+    assert th.allclose(std, th.exp(0.5 * ref_logvar), atol=1e-10)
+    # Saturated raw log-variances stay finite, with finite gradients.
+    model.output.bias.data[..., 3:] = -1e4
+    mean, std = model._forward_folded(o, a, members)
+    std.sum().backward()
+    assert th.isfinite(std).all() and th.isfinite(model.output.bias.grad).all()
+    assert th.allclose(std, th.exp(0.5 * model.min_logvar.detach()) * model.target_normalizer.std, rtol=1e-6)

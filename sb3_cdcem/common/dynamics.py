@@ -217,14 +217,23 @@ class ProbabilisticEnsemble(nn.Module):
             return th.baddbmm(th.baddbmm(b, obs, w[:, :o]), action, w[:, o:])
 
         everything = slice(None)
+        in_place = not th.is_grad_enabled() and isinstance(self.activation, nn.ReLU)
         for layer in self.hidden:
-            x = self.activation(affine(layer, everything, None, None))
+            pre = affine(layer, everything, None, None)
+            x = pre.relu_() if in_place else self.activation(pre)
         sd, mu = self.target_normalizer.std, self.target_normalizer.mean
         mean = affine(self.output, slice(0, o), sd, mu)
         raw = affine(self.output, slice(o, 2 * o), None, None)
-        logvar = self.max_logvar - nn.functional.softplus(self.max_logvar - raw)
-        half_sp = 0.5 * nn.functional.softplus(logvar - self.min_logvar)
-        std = th.exp(half_sp + (0.5 * self.min_logvar + th.log(sd)))
+        # The soft-bounded log-variance lv = mn + softplus(mx - softplus(mx - raw) - mn) gives, since
+        # exp(softplus(y)) = 1 + exp(y), std = exp(mn / 2) * sqrt(1 + exp(mx - mn) / (1 + exp(mx - raw))):
+        # two exp-free softplus passes become one exp (clamped so that it stays finite, where the
+        # function is flat anyway).
+        mx, mn = self.max_logvar, self.min_logvar
+        c1, c0 = th.exp(mx - mn), th.exp(0.5 * mn) * sd
+        if in_place:
+            std = th.sub(mx, raw).clamp_max_(80.0).exp_().add_(1.0).reciprocal_().mul_(c1).add_(1.0).sqrt_().mul_(c0)
+        else:
+            std = c0 * th.sqrt(1.0 + c1 / (1.0 + th.exp((mx - raw).clamp_max(80.0))))
         return mean, std
 
     def _inputs(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
