@@ -146,7 +146,8 @@ def report(out: Path, args: argparse.Namespace) -> None:
     alpha_rows = sorted((r for r in runs if r["kind"] == "alpha"), key=lambda r: float(r["name"]))
     if alpha_rows:
         alines = ["# Alpha sweep (paper Figure 4)", "", "alpha = weight of the reward opinion (1 ignores the "
-                  "constraint).", "", "| alpha | seeds | violations in window | final return | final cost |",
+                  f"constraint). Violations counted over each run's {alpha_rows[0]['window']} steps.", "",
+                  "| alpha | seeds | violations in window | final return | final cost |",
                   "|---:|---:|---:|---:|---:|"]
         for alpha in sorted({float(r["name"]) for r in alpha_rows}):
             rows = [r for r in alpha_rows if float(r["name"]) == alpha]
