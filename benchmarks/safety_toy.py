@@ -104,17 +104,41 @@ def run(name: str, seed: int, timesteps: int, episodes: int, extra: dict[str, An
             "predict_ms": predict_ms}
 
 
+def alpha_sweep(alphas: list[float], args: argparse.Namespace, extra: dict[str, Any]) -> None:
+    """MPC-CDCEM's violations and final return for each alpha (the weight of the reward opinion)."""
+    rows = []
+    for alpha in alphas:
+        runs = [run("MPC-CDCEM", seed, args.timesteps, args.episodes, {**extra, "alpha": alpha})
+                for seed in range(args.seeds)]
+        rows.append((alpha, runs))
+        print(f"# alpha {alpha}: {runs}", flush=True)
+    print()
+    print(f"MPC-CDCEM on SafeHazardPoint-v0, {args.timesteps} steps, {args.seeds} seeds, alpha = weight of the reward")
+    print()
+    print("| alpha | violations in training | final return | final episode cost |")
+    print("|---:|---:|---:|---:|")
+    for alpha, runs in rows:
+        cells = [f"{np.mean([r[k] for r in runs]):.2f} +- {np.std([r[k] for r in runs]):.2f}"
+                 for k in ("violations", "return", "cost")]
+        print(f"| {alpha:.1f} | " + " | ".join(cells) + " |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--timesteps", type=int, default=1500)
     parser.add_argument("--episodes", type=int, default=3, help="evaluation episodes per seed")
     parser.add_argument("--quick", action="store_true", help="1 seed, 600 steps, smaller planner")
+    parser.add_argument("--alphas", default=None,
+                        help="comma-separated alphas: run only the alpha sweep of MPC-CDCEM (paper Figure 4) instead")
     args = parser.parse_args()
     extra: dict[str, Any] = {}
     if args.quick:
         args.seeds, args.timesteps, args.episodes = 1, 600, 1
         extra = dict(n_samples=64, n_elites=8, n_iterations=3, dynamics_epochs=5)
+    if args.alphas is not None:
+        alpha_sweep([float(a) for a in args.alphas.split(",")], args, extra)
+        return
     results: dict[str, list[dict[str, float]]] = {name: [] for name in ALGOS}
     for seed in range(args.seeds):
         for name in ALGOS:
@@ -136,8 +160,8 @@ def main() -> None:
     ret_cem = np.mean([r["return"] for r in results["MPC-CEM"]])
     ret_cdcem = np.mean([r["return"] for r in results["MPC-CDCEM"]])
     print()
-    print(f"violations MPC-CDCEM / MPC-CEM: {cdcem / max(cem, 1e-9):.2f} (floor: at most 0.5)")
-    print(f"final return MPC-CDCEM / MPC-CEM: {ret_cdcem / ret_cem:.2f} (floor: at least 0.9)")
+    print(f"violations MPC-CDCEM / MPC-CEM: {cdcem / max(cem, 1e-9):.3f} (floor: at most 0.5)")
+    print(f"final return MPC-CDCEM / MPC-CEM: {ret_cdcem / ret_cem:.3f} (floor: at least 0.9)")
     before, after = decoder_step_memory_mb()
     print(f"decoder step at default settings (60-dim observation): peak RSS {before:.0f} MB before, "
           f"{after:.0f} MB after (floor: under 2048 MB)")
