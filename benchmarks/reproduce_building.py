@@ -266,7 +266,7 @@ def plot_sweep(rows: list[dict[str, float]], nsu_kwh: float, path: Path, period:
     ax2 = ax.twinx()
     ax2.plot(alphas, [r[f"comfort_{period}"] for r in rows], "s-", color="tab:red", label="comfort violations")
     ax2.set_ylabel("comfort violations [steps]", color="tab:red")
-    ax.set_title("MPC-CDCEM, comfort experiment: alpha sweep (test week)")
+    ax.set_title("MPC-CDCEM, comfort experiment: alpha sweep (whole test period)")
     fig.legend(loc="upper center", fontsize=8, bbox_to_anchor=(0.5, 0.88))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -412,6 +412,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     out = args.out or ROOT / "docs" / "results" / ("building_quick" if args.quick else "building")
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.time()
+    head = commit()  # at the start: other work may commit while the run goes on
     timings: dict[str, float] = {}
     results: dict[str, Any] = {"experiments": {}, "sweep": [], "figures": []}
     traces_all: dict[str, dict[str, dict[str, np.ndarray]]] = {}
@@ -472,7 +473,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         results["figures"].append("fig9_alpha_sweep.png")
 
     results["floors"] = floors(results)
-    meta = dict(commit=commit(), seeds=[args.seed], command=" ".join([Path(sys.argv[0]).name] + list(
+    meta = dict(commit=head, seeds=[args.seed], command=" ".join([Path(sys.argv[0]).name] + list(
         sys.argv[1:] if argv is None else argv)), machine=machine(), quick=args.quick, settings=s,
         wall_s=time.time() - t_start, timings_s={k: round(v, 1) for k, v in timings.items()},
         date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))

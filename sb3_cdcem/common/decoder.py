@@ -58,6 +58,7 @@ class ActionDecoder(nn.Module):
 
     center: th.Tensor
     half_range: th.Tensor
+    hold_index: th.Tensor
 
     def __init__(
         self,
@@ -84,12 +85,13 @@ class ActionDecoder(nn.Module):
         for hidden in hidden_sizes:
             layers += [nn.Linear(size, hidden), activation()]
             size = hidden
-        layers.append(nn.Linear(size, horizon * action_dim))
+        last = nn.Linear(size, horizon * action_dim)
+        layers.append(last)
         self.net = nn.Sequential(*layers)
         self.hold_gain = float(hold_gain)
         if self.hold_gain:
-            nn.init.zeros_(layers[-1].weight)
-            nn.init.zeros_(layers[-1].bias)
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)
         # Latent step of each action step: floor(t * H_l / H).
         self.register_buffer("hold_index", (th.arange(horizon) * latent_horizon) // horizon)
 

@@ -219,6 +219,7 @@ class ProbabilisticEnsemble(nn.Module):
         everything = slice(None)
         in_place = not th.is_grad_enabled() and isinstance(self.activation, nn.ReLU)
         for layer in self.hidden:
+            assert isinstance(layer, EnsembleLinear)
             pre = affine(layer, everything, None, None)
             x = pre.relu_() if in_place else self.activation(pre)
         sd, mu = self.target_normalizer.std, self.target_normalizer.mean

@@ -12,13 +12,14 @@ import pathlib
 import sys
 import time
 from collections import deque
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm, maybe_make_env
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import safe_mean
@@ -88,7 +89,7 @@ class BaseMPC(BaseAlgorithm):
     :param _init_setup_model: build the networks at construction
     """
 
-    policy_aliases: dict[str, type[MPCPolicy]] = {"MlpPolicy": MPCPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MPCPolicy}  # type: ignore[misc]
     policy: MPCPolicy
     replay_buffer: CostReplayBuffer
 
@@ -263,8 +264,9 @@ class BaseMPC(BaseAlgorithm):
             gamma=self.gamma, init_std=self.init_std, warm_start=self.warm_start,
         )
         kwargs.update(self.policy_kwargs)
-        self.policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **kwargs)
-        self.policy = self.policy.to(self.device)
+        policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **kwargs)  # type: ignore[arg-type]
+        assert isinstance(policy, MPCPolicy)
+        self.policy = policy.to(self.device)
         self.policy.seed = 0 if self.seed is None else int(self.seed)
         self.policy.set_functions(None if self._learn_reward else reward_fn, None if self._learn_cost else cost_fn)
         self._episode_costs = np.zeros(self.n_envs, dtype=np.float64)
@@ -410,9 +412,9 @@ class BaseMPC(BaseAlgorithm):
             if done and infos[i].get("terminal_observation") is not None:
                 next_obs[i] = infos[i]["terminal_observation"]
         self.replay_buffer.add(np.asarray(self._last_obs), next_obs, actions, rewards, dones, infos)
-        self._last_obs = new_obs
+        self._last_obs = new_obs  # type: ignore[assignment]
         self._last_episode_starts = dones
-        for i in np.flatnonzero(dones):
+        for i in np.flatnonzero(dones).tolist():
             self.ep_cost_buffer.append(float(self._episode_costs[i]))
             self._episode_costs[i] = 0.0
             self._episode_num += 1

@@ -20,7 +20,6 @@ import torch.utils.checkpoint
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import Schedule
-from torch import nn
 
 from sb3_cdcem.common.cem import CEMConfig, CEMInfo, cem_optimize
 from sb3_cdcem.common.decoder import ActionDecoder, IdentityDecoder
@@ -62,6 +61,12 @@ class MPCPolicy(BasePolicy):
     :param init_std: initial std of the planner's Gaussian (in latent or action units)
     :param warm_start: ``"shift"`` the last plan by one step, ``"keep"`` it, or ``"none"``
     """
+
+    latent_low: th.Tensor
+    latent_high: th.Tensor
+    latent_centre: th.Tensor
+    latent_init_std: th.Tensor
+    decoder: ActionDecoder | IdentityDecoder
 
     def __init__(
         self,
@@ -126,7 +131,6 @@ class MPCPolicy(BasePolicy):
         self.cost_model = CostModel(obs_dim, hidden_sizes=cost_hidden) if learn_cost else None
         self.reward_model = RewardModel(obs_dim, act_dim, hidden_sizes=reward_hidden) if learn_reward else None
         low, high = action_space.low.reshape(-1), action_space.high.reshape(-1)
-        self.decoder: nn.Module
         if latent_horizon is None:
             self.decoder = IdentityDecoder(None, act_dim, horizon, low, high)
             self.register_buffer("latent_low", th.as_tensor(np.tile(low, horizon), dtype=th.float32))
@@ -291,7 +295,8 @@ class MPCPolicy(BasePolicy):
         a = self.act_dim
         return th.cat([plan[:, a:], self.latent_centre[-a:].expand(plan.shape[0], -1)], dim=1)
 
-    def _predict(self, observation: th.Tensor, deterministic: bool = False) -> th.Tensor:
+    def _predict(self, observation: th.Tensor | dict[str, th.Tensor], deterministic: bool = False) -> th.Tensor:
+        assert isinstance(observation, th.Tensor), "MPC policies take flat vector observations"
         actions, _ = self.act(observation, None, None, deterministic)
         return actions
 
@@ -354,6 +359,7 @@ class MPCPolicy(BasePolicy):
         """
         self.set_training_mode(False)
         obs_tensor, vectorized = self.obs_to_tensor(observation)
+        assert isinstance(obs_tensor, th.Tensor) and isinstance(self.action_space, spaces.Box)
         obs_tensor = obs_tensor.float().reshape(obs_tensor.shape[0], -1)
         warm: th.Tensor | None = None
         if state is not None:

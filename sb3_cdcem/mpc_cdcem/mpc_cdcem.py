@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
 from sb3_cdcem.common.mpc_base import BaseMPC
@@ -33,7 +34,7 @@ class MPCCDCEM(BaseMPC):
     :param kwargs: the other keywords of ``BaseMPC``
     """
 
-    policy_aliases: dict[str, type[MPCPolicy]] = {"MlpPolicy": MlpPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}  # type: ignore[misc]
 
     def __init__(
         self,
