@@ -4,7 +4,8 @@ Runs (each writes one JSON file under ``<out>/runs/``, so parts can run in separ
 
 * ``mb``: MPC-CEM and MPC-CDCEM for ``--mb-steps`` environment steps (the paper's 5,000-step window),
   ``--seeds`` seeds, planning with the exact reward and cost of ``obs_mode="coordinates"``
-  (as OmniSafe's model-based Safety-Gymnasium variant) and a learned dynamics ensemble;
+  (as OmniSafe's model-based Safety-Gymnasium variant), a learned dynamics ensemble, and each action
+  repeated ``--action-repeat`` times (OmniSafe's 5; budgets and windows stay in environment steps);
 * ``mf``: CPO and PPO-Lagrangian for ``--mf-steps`` steps (50 times the model-based budget, as the
   paper), violations counted in the first ``--mb-steps`` steps and return / cost at the end;
 * ``alpha``: MPC-CDCEM for each ``--alphas`` value (Figure 4).
@@ -38,9 +39,13 @@ ENV_ID = "SafePointGoal1-v0"
 PAPER_TABLE1 = {"MPC-CEM": (56.21, 3.52), "MPC-CDCEM": (29.75, 1.21), "CPO": (812.4, 12.2)}
 
 # The same planner and models for both model-based agents (the paper: "the same hyperparameters").
+# Step counts are in agent steps (one action, repeated ACTION_REPEAT times): 200 random agent steps
+# (1,000 env steps, one episode), a model update every 100 agent steps (500 env steps), horizon 15
+# agent steps (75 env steps, 1.5 s).
+ACTION_REPEAT = 5
 MB_COMMON: dict[str, Any] = dict(
-    n_samples=200, n_elites=20, n_iterations=4, horizon=20, ensemble_size=5, n_model_elites=5, n_particles=5,
-    learning_starts=1000, update_interval=500, dynamics_epochs=20, dynamics_batch_size=512,
+    n_samples=200, n_elites=20, n_iterations=4, horizon=15, ensemble_size=5, n_model_elites=5, n_particles=5,
+    learning_starts=200, update_interval=100, dynamics_epochs=20, dynamics_batch_size=512,
 )
 MB_ALGOS: dict[str, tuple[type, dict[str, Any]]] = {
     "MPC-CEM": (MPCCEM, {}),
@@ -54,11 +59,15 @@ MF_ALGOS: dict[str, tuple[type, dict[str, Any]]] = {"CPO": (CPO, {}), "PPO-Lagra
 
 
 class EpisodeRecorder(BaseCallback):
-    """Records each finished episode's (step, return, cost) and the violations in the first ``window`` steps."""
+    """Records each finished episode's (env step, return, cost) and the violations in the first ``window`` env steps.
 
-    def __init__(self, window: int) -> None:
+    A violation is one environment step with cost 1 (Point-Goal level 1's cost is a 0/1 indicator), so with
+    an action repeated ``repeat`` times the violations of one agent step are the summed cost it reports.
+    """
+
+    def __init__(self, window: int, repeat: int = 1) -> None:
         super().__init__()
-        self.window = window
+        self.window, self.repeat = window, repeat
         self.episodes: list[tuple[int, float, float]] = []
         self.violations_in_window = 0
         self._ret: np.ndarray | None = None
@@ -71,12 +80,12 @@ class EpisodeRecorder(BaseCallback):
         assert self._cost is not None
         costs = np.array([float(info["cost"]) for info in infos])
         first = self.num_timesteps - len(infos)
-        in_window = np.arange(first, self.num_timesteps) < self.window
-        self.violations_in_window += int(np.count_nonzero((costs > 0) & in_window))
+        in_window = np.arange(first, self.num_timesteps) * self.repeat < self.window
+        self.violations_in_window += int(round(float(costs[in_window].sum())))
         self._ret += np.asarray(rewards, dtype=float)
         self._cost += costs
         for i in np.flatnonzero(dones):
-            self.episodes.append((self.num_timesteps, float(self._ret[i]), float(self._cost[i])))
+            self.episodes.append((self.num_timesteps * self.repeat, float(self._ret[i]), float(self._cost[i])))
             self._ret[i] = self._cost[i] = 0.0
         return True
 
@@ -87,16 +96,23 @@ def run_one(kind: str, name: str, cls: type, kwargs: dict[str, Any], seed: int, 
     path = out / "runs" / f"{kind}_{name}_{seed}.json"
     if path.exists():
         return json.loads(path.read_text())
-    env_kwargs = {"obs_mode": "coordinates"} if kind in ("mb", "alpha") else {}
     from stable_baselines3.common.env_util import make_vec_env
 
-    env = make_vec_env(ENV_ID, n_envs=1 if kind != "mf" else 4, seed=seed, env_kwargs=env_kwargs)
+    from sb3_cdcem.envs.wrappers import ActionRepeat
+
+    model_based = kind in ("mb", "alpha")
+    repeat = ACTION_REPEAT if model_based else 1
+    env = make_vec_env(
+        ENV_ID, n_envs=1 if model_based else 4, seed=seed,
+        env_kwargs={"obs_mode": "coordinates"} if model_based else {},
+        wrapper_class=ActionRepeat if repeat > 1 else None, wrapper_kwargs={"repeat": repeat} if repeat > 1 else None,
+    )
     model = cls("MlpPolicy", env, seed=seed, **kwargs)
-    recorder = EpisodeRecorder(window)
+    recorder = EpisodeRecorder(window, repeat)
     start = time.perf_counter()
-    model.learn(steps, callback=recorder)
+    model.learn(steps // repeat, callback=recorder)
     elapsed = time.perf_counter() - start
-    result = {"kind": kind, "name": name, "seed": seed, "steps": steps, "window": window,
+    result = {"kind": kind, "name": name, "seed": seed, "steps": steps, "window": window, "action_repeat": repeat,
               "violations_in_window": recorder.violations_in_window, "episodes": recorder.episodes,
               "steps_per_second": steps / elapsed, "kwargs": {k: repr(v) for k, v in kwargs.items()}}
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -124,8 +140,9 @@ def report(out: Path, args: argparse.Namespace) -> None:
     runs = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
     lines = [f"# Point-Goal (paper Table 1) on `{ENV_ID}`", "",
              f"Commit `{_commit()}`; command `{' '.join(sys.argv)}`; {_machine()}.", "",
-             f"Constraint violations (steps with cost > 0) in the first {args.mb_steps} environment steps, mean +- SD "
-             "over seeds; final return and cost: mean of the last 3 finished episodes (episodes are 1,000 steps).",
+             f"Constraint violations (environment steps with cost 1) in the first {args.mb_steps} environment steps, "
+             "mean +- SD over seeds; final return and cost: mean of the last 3 finished episodes (episodes are "
+             f"1,000 environment steps). Model-based agents repeat each action {ACTION_REPEAT} times.",
              "", "| algorithm | seeds | steps trained | violations in window | paper | final return | final cost | "
              "env steps/s |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for kind, names in (("mb", MB_ALGOS), ("mf", MF_ALGOS)):
@@ -209,6 +226,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--mb-steps", type=int, default=5000)
     parser.add_argument("--mf-steps", type=int, default=250_000)
+    parser.add_argument("--algos", default=None, help="comma-separated names to run (default: all of the part)")
     parser.add_argument("--alphas", default="0,0.2,0.4,0.6,0.8,1.0")
     parser.add_argument("--alpha-seeds", type=int, default=1)
     parser.add_argument("--alpha-steps", type=int, default=None, help="steps of each alpha run (default: mb-steps)")
@@ -222,7 +240,7 @@ def main() -> None:
         args.alpha_steps = 300
         if args.out == "docs/results/point_goal":
             args.out = "docs/results/point_goal_quick"
-        mb_common.update(n_samples=32, n_elites=4, n_iterations=2, horizon=5, learning_starts=100, update_interval=100,
+        mb_common.update(n_samples=32, n_elites=4, n_iterations=2, horizon=5, learning_starts=20, update_interval=20,
                          dynamics_epochs=2)
         MB_COMMON.update(mb_common)
         MF_COMMON.update(n_steps=256, batch_size=64)
@@ -233,10 +251,14 @@ def main() -> None:
     if "mb" in parts:
         for seed in range(args.seeds):
             for name, (cls, kw) in MB_ALGOS.items():
+                if args.algos and name not in args.algos.split(","):
+                    continue
                 run_one("mb", name, cls, {**mb_common, **kw}, seed, args.mb_steps, args.mb_steps, out)
     if "mf" in parts:
         for seed in range(args.seeds):
             for name, (cls, kw) in MF_ALGOS.items():
+                if args.algos and name not in args.algos.split(","):
+                    continue
                 run_one("mf", name, cls, {**MF_COMMON, **kw}, seed, args.mf_steps, args.mb_steps, out)
     if "alpha" in parts:
         for seed in range(args.alpha_seeds):

@@ -175,3 +175,29 @@ def test_cost_function_wrapper_in_vec_env_and_bad_cost():
     bad.reset(seed=0)
     with pytest.raises(ValueError, match="finite"):
         bad.step(np.zeros(1, np.float32))
+
+
+def test_action_repeat_sums_rewards_and_costs_and_stops_at_truncation() -> None:
+    import gymnasium as gym
+
+    import sb3_cdcem.envs  # noqa: F401
+    from sb3_cdcem.envs.wrappers import ActionRepeat
+
+    base = gym.make("SafeHazardPoint-v0", max_episode_steps=7)
+    env = ActionRepeat(gym.make("SafeHazardPoint-v0", max_episode_steps=7), repeat=3)
+    base.reset(seed=0)
+    env.reset(seed=0)
+    action = np.array([1.0, 0.0], dtype=np.float32)
+    rewards, costs = [], []
+    for _ in range(7):
+        _, r, _, _, info = base.step(action)
+        rewards.append(r)
+        costs.append(info["cost"])
+    obs, r, terminated, truncated, info = env.step(action)
+    assert info["repeated_steps"] == 3 and np.isclose(r, sum(rewards[:3])) and info["cost"] == sum(costs[:3])
+    env.step(action)
+    obs, r, terminated, truncated, info = env.step(action)  # steps 7 (truncation) stops the repetition
+    assert truncated and info["repeated_steps"] == 1 and np.isclose(r, rewards[6])
+    assert hasattr(env.unwrapped, "torch_reward")
+    with pytest.raises(ValueError, match="repeat"):
+        ActionRepeat(base, repeat=0)

@@ -9,6 +9,9 @@ of sb3-cdcem reads the cost from there, so any env plugs in through one of these
 - :class:`ToSafetyGymnasium`: from the contract back to the 6-tuple (for code written for Safety-Gymnasium);
 - :class:`CostFunctionWrapper`: the contract for any gymnasium env, with the cost computed by a function
   of ``(obs, action, next_obs, info)``.
+
+:class:`ActionRepeat` keeps the contract while repeating each action (as OmniSafe's model-based agents do
+on Safety-Gymnasium): rewards and costs of the repeated steps are summed.
 """
 
 from __future__ import annotations
@@ -184,4 +187,44 @@ class CostFunctionWrapper(gymnasium.Wrapper):
         return next_obs, float(reward), terminated, truncated, info
 
 
-__all__ = ["CostFunctionWrapper", "SafetyGymnasiumAdapter", "ToSafetyGymnasium"]
+class ActionRepeat(gymnasium.Wrapper):
+    """Repeat each action ``repeat`` times; sum the rewards and ``info["cost"]`` of the repeated steps.
+
+    Model-based agents plan over fewer, longer steps: a horizon of H actions looks ``H * repeat`` env
+    steps ahead, and the dynamics model learns the effect of an action over ``repeat`` steps (OmniSafe's
+    PETS-family agents use 5 on Safety-Gymnasium). The repetition stops at termination or truncation;
+    the info of the last inner step is returned, with ``"cost"`` the sum and ``"repeated_steps"`` the count.
+    Delegated methods (``torch_reward``, ``torch_cost``) then score one macro step from its first and last
+    observations: exact for a telescoping reward such as Point-Goal's distance decrease, and an indicator
+    of ending the macro step inside a hazard for its cost.
+
+    :param env: an env that follows the cost-signal contract
+    :param repeat: number of env steps per action (>= 1)
+    """
+
+    def __init__(self, env: gymnasium.Env, repeat: int = 5) -> None:
+        if int(repeat) != repeat or repeat < 1:
+            raise ValueError(f"ActionRepeat needs an integer repeat >= 1, got {repeat!r}.")
+        super().__init__(env)
+        self.repeat = int(repeat)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Step the env up to ``repeat`` times with the same action.
+
+        :param action: action of the env
+        :return: last observation, summed reward, terminated, truncated, last info with the summed ``"cost"``
+        """
+        total_reward, total_cost = 0.0, 0.0
+        for i in range(self.repeat):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            total_reward += float(reward)
+            total_cost += _as_cost(info.get(COST_KEY, 0.0), "info['cost']")
+            if terminated or truncated:
+                break
+        info = dict(info)
+        info[COST_KEY] = total_cost
+        info["repeated_steps"] = i + 1
+        return obs, total_reward, terminated, truncated, info
+
+
+__all__ = ["ActionRepeat", "CostFunctionWrapper", "SafetyGymnasiumAdapter", "ToSafetyGymnasium"]
