@@ -214,16 +214,17 @@ class ActionRepeat(gymnasium.Wrapper):
         :param action: action of the env
         :return: last observation, summed reward, terminated, truncated, last info with the summed ``"cost"``
         """
-        total_reward, total_cost = 0.0, 0.0
-        for i in range(self.repeat):
+        total_reward, total_cost, steps = 0.0, 0.0, 0
+        while True:
             obs, reward, terminated, truncated, info = self.env.step(action)
             total_reward += float(reward)
             total_cost += _as_cost(info.get(COST_KEY, 0.0), "info['cost']")
-            if terminated or truncated:
+            steps += 1
+            if terminated or truncated or steps == self.repeat:
                 break
         info = dict(info)
         info[COST_KEY] = total_cost
-        info["repeated_steps"] = i + 1
+        info["repeated_steps"] = steps
         return obs, total_reward, terminated, truncated, info
 
 
