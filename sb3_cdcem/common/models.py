@@ -9,6 +9,7 @@ callables return the per-step reward; cost callables return the per-step *expect
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -54,6 +55,42 @@ def _epoch_batches(n: int, batch_size: int, generator: th.Generator | None, devi
         raise ValueError(f"batch_size must be >= 1, got {batch_size}.")
     rdev = generator.device if generator is not None else device
     return list(th.randperm(n, generator=generator, device=rdev).to(device).split(batch_size))
+
+
+def _train_epochs(
+    module: nn.Module,
+    train_idx: th.Tensor,
+    loss_of: Callable[[th.Tensor], th.Tensor],
+    epochs: int,
+    batch_size: int,
+    optimizer: th.optim.Optimizer,
+    generator: th.Generator | None,
+) -> float:
+    """Mini-batch training shared by the cost and reward models.
+
+    :param module: the model (put in train mode, then back in eval mode)
+    :param train_idx: row indices of the training data, ``n``
+    :param loss_of: scalar loss of a mini-batch of row indices
+    :param epochs: passes over the training data
+    :param batch_size: mini-batch size
+    :param optimizer: optimizer over the module's parameters
+    :param generator: random generator for the shuffling
+    :return: mean loss of the last epoch
+    """
+    module.train()
+    epoch_loss = float("nan")
+    for _ in range(epochs):
+        total = th.zeros((), device=train_idx.device)
+        batches = _epoch_batches(len(train_idx), batch_size, generator, train_idx.device)
+        for batch in batches:
+            loss = loss_of(train_idx[batch])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total = total + loss.detach()
+        epoch_loss = float(total / len(batches))
+    module.eval()
+    return epoch_loss
 
 
 class CostModel(nn.Module):
@@ -135,20 +172,9 @@ class CostModel(nn.Module):
         n_pos = y[train_idx].sum()
         pos_weight = (len(train_idx) - n_pos) / n_pos if balance_classes and n_pos > 0 else th.ones((), device=device)
         loss_fn = nn.BCEWithLogitsLoss(pos_weight=pos_weight.reshape(1))
-        self.train()
-        epoch_loss = float("nan")
-        for _ in range(epochs):
-            total = th.zeros((), device=device)
-            batches = _epoch_batches(len(train_idx), batch_size, generator, device)
-            for batch in batches:
-                rows = train_idx[batch]
-                loss = loss_fn(self(x[rows]), y[rows])
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-                total = total + loss.detach()
-            epoch_loss = float(total / len(batches))
-        self.eval()
+        epoch_loss = _train_epochs(
+            self, train_idx, lambda rows: loss_fn(self(x[rows]), y[rows]), epochs, batch_size, optimizer, generator
+        )
         with th.no_grad():
             pred = (self(x[val_idx]) > 0).float()
             truth = y[val_idx]
@@ -254,21 +280,10 @@ class RewardModel(nn.Module):
         self.input_normalizer.update(inputs[train_idx])
         self.target_normalizer.update(r[train_idx])
         target = self.target_normalizer.normalize(r)
-        self.train()
-        epoch_loss = float("nan")
-        for _ in range(epochs):
-            total = th.zeros((), device=device)
-            batches = _epoch_batches(len(train_idx), batch_size, generator, device)
-            for batch in batches:
-                rows = train_idx[batch]
-                pred = self.net(self.input_normalizer.normalize(inputs[rows]))
-                loss = ((pred - target[rows]) ** 2).mean()
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-                total = total + loss.detach()
-            epoch_loss = float(total / len(batches))
-        self.eval()
+        def loss_of(rows: th.Tensor) -> th.Tensor:
+            return ((self.net(self.input_normalizer.normalize(inputs[rows])) - target[rows]) ** 2).mean()
+
+        epoch_loss = _train_epochs(self, train_idx, loss_of, epochs, batch_size, optimizer, generator)
         with th.no_grad():
             val_mse = float(((self(o[val_idx], a[val_idx], n[val_idx]) - r[val_idx, 0]) ** 2).mean())
         return {"reward_model_loss": epoch_loss, "reward_model_val_mse": val_mse}
