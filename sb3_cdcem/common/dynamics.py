@@ -466,7 +466,9 @@ class ProbabilisticEnsemble(nn.Module):
         if obs.ndim != 2 or action.ndim != 2 or obs.shape[0] != action.shape[0]:
             raise ValueError(f"step needs obs M x O and action M x A, got {tuple(obs.shape)}, {tuple(action.shape)}.")
         m, n_el = obs.shape[0], self.n_elites
-        x = self._inputs(obs, action)
+        # The fast paths below fold the input normalisation into the weights; the others need it applied.
+        x = obs if (propagation == "tsinf" and member_idx is None) or (propagation == "ts1" and m % n_el == 0) \
+            else self._inputs(obs, action)
         # With every member an elite, the order of elites only relabels particles: skip the weight gather.
         elites = None if n_el == self.ensemble_size else self.elite_idx
         rdev = _rand_device(generator, obs.device)
