@@ -432,6 +432,15 @@ def convert_mpc_params(sampled: dict[str, Any]) -> dict[str, Any]:
     return params
 
 
+def _sample_mpc_common(trial: optuna.Trial) -> dict[str, Any]:
+    """The planner knobs both MPC samplers tune: momentum, initial std and discount."""
+    return {
+        "momentum": trial.suggest_float("momentum", 0.0, 0.5),
+        "init_std": trial.suggest_float("init_std", 0.1, 1.0),
+        "one_minus_gamma": trial.suggest_float("one_minus_gamma", 1e-3, 0.1, log=True),
+    }
+
+
 def sample_mpc_cdcem_params(trial: optuna.Trial, n_actions: int, n_envs: int,
                             additional_args: dict[str, Any]) -> dict[str, Any]:
     """MPC-CDCEM: the opinion-pool weight, LML temperature, feasibility threshold, planner and decoder knobs.
@@ -446,11 +455,9 @@ def sample_mpc_cdcem_params(trial: optuna.Trial, n_actions: int, n_envs: int,
         "alpha": trial.suggest_float("alpha", 0.0, 1.0),
         "kappa": trial.suggest_float("kappa", 0.1, 10.0, log=True),
         "cost_threshold": trial.suggest_float("cost_threshold", 0.01, 1.0, log=True),
-        "momentum": trial.suggest_float("momentum", 0.0, 0.5),
-        "init_std": trial.suggest_float("init_std", 0.1, 1.0),
+        **_sample_mpc_common(trial),
         "learning_rate": trial.suggest_float("learning_rate", 1e-5, 1e-3, log=True),
         "decoder_cost_weight": trial.suggest_float("decoder_cost_weight", 0.1, 10.0, log=True),
-        "one_minus_gamma": trial.suggest_float("one_minus_gamma", 1e-3, 0.1, log=True),
     }
     return convert_mpc_params(sampled)
 
@@ -466,10 +473,8 @@ def sample_mpc_cem_params(trial: optuna.Trial, n_actions: int, n_envs: int,
     :return: constructor arguments
     """
     sampled = {
-        "momentum": trial.suggest_float("momentum", 0.0, 0.5),
-        "init_std": trial.suggest_float("init_std", 0.1, 1.0),
+        **_sample_mpc_common(trial),
         "propagation": trial.suggest_categorical("propagation", ["ts1", "tsinf", "expectation"]),
-        "one_minus_gamma": trial.suggest_float("one_minus_gamma", 1e-3, 0.1, log=True),
     }
     return convert_mpc_params(sampled)
 
