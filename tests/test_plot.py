@@ -4,15 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import matplotlib  # noqa: F401  (hard imports: the dev extra installs both, so these tests never skip)
 import numpy as np
 import pytest
+import tensorboard  # noqa: F401
 
-pytest.importorskip("matplotlib")
-pytest.importorskip("tensorboard")
-
-from sb3_cdcem import PPOLagrangian  # noqa: E402
-from sb3_cdcem.plot import aggregate, find_runs, main  # noqa: E402
-from sb3_cdcem.zoo import make_cost_vec_env  # noqa: E402
+from sb3_cdcem import PPOLagrangian
+from sb3_cdcem.plot import aggregate, find_runs, main
+from sb3_cdcem.zoo import make_cost_vec_env
 
 
 @pytest.fixture(scope="module")

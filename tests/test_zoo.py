@@ -10,16 +10,15 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import optuna
 import pytest
+import rl_zoo3  # noqa: F401  (a hard import: the dev extra installs it, so these tests never skip)
+import yaml
 
-pytest.importorskip("rl_zoo3")
-optuna = pytest.importorskip("optuna")
-yaml = pytest.importorskip("yaml")
-
-import sb3_cdcem  # noqa: E402
-from sb3_cdcem.common.mpc_base import BaseMPC  # noqa: E402
-from sb3_cdcem.envs import SAFE_ENV_IDS  # noqa: E402
-from sb3_cdcem.zoo import (  # noqa: E402
+import sb3_cdcem
+from sb3_cdcem.common.mpc_base import BaseMPC
+from sb3_cdcem.envs import SAFE_ENV_IDS
+from sb3_cdcem.zoo import (
     CONVERTERS,
     INFEASIBLE_OFFSET,
     SAMPLERS,
