@@ -4,6 +4,11 @@ Prints a Markdown table like the paper's Tables 2 and 3: HVAC electricity per we
 reward, comfort violations (10-minute steps with some occupied zone at |PMV| > 0.5) and chiller-cycle
 violations (chiller starts beyond the second of a day), and the mean time of ``env.step``.
 
+Then, unless ``--no-annual``, a second table puts NSU's annual electricity by end use on Chicago weather
+beside the DOE benchmark of the same building (Buildings Energy Data Book, table 3.6.9: the 498,588 ft2,
+12-floor new large office in Chicago, site energy by end use): the check that the model's HVAC
+electricity is of the right size, independent of the paper's figure.
+
 Run: ``OMP_NUM_THREADS=1 python benchmarks/building_baselines.py``
 """
 
@@ -17,6 +22,33 @@ import numpy as np
 from sb3_cdcem.envs.building import BangBangController, BuildingEnv, FlatSetpointController, NSUController
 
 PAPER_NSU_KWH_PER_WEEKDAY = 31_320.0
+# Buildings Energy Data Book 3.6.9, Chicago (5A), thousand Btu per ft2 and year; benchmark floor area 498,588 ft2.
+DOE_BENCHMARK_KBTU_PER_FT2 = {"cooling": 6.4, "ventilation (fans)": 1.7, "interior lighting": 10.7,
+                              "interior equipment": 15.94}
+DOE_BENCHMARK_FT2 = 498_588.0
+KWH_PER_KBTU = 1.0 / 3.41214
+
+
+def annual_end_uses(weather: str = "chicago") -> dict[str, float]:
+    """NSU over a whole year (1 January to 31 December): electricity by end use [MWh].
+
+    :param weather: weather file name or path
+    :return: MWh per end use: cooling (chillers, pumps, towers), fans, lights and plugs, electric heating
+    """
+    env = BuildingEnv(weather=weather, start=(1, 1), episode_days=365, warmup_days=0)
+    obs, _ = env.reset(seed=0)
+    controller = NSUController()
+    kwh = {"cooling": 0.0, "ventilation (fans)": 0.0, "lights and plugs": 0.0, "electric heating": 0.0}
+    hours = env.model.step_seconds / 3600.0
+    for _ in range(env.max_steps):
+        action, _ = controller.predict(obs)
+        obs, _, _, _, info = env.step(action)
+        pk = info["power_kw"]
+        kwh["cooling"] += (pk["chillers"] + pk["pumps"] + pk["towers"]) * hours
+        kwh["ventilation (fans)"] += pk["fans"] * hours
+        kwh["lights and plugs"] += info["lights_plugs_kw"] * hours
+        kwh["electric heating"] += pk["heating"] * hours
+    return {k: v / 1e3 for k, v in kwh.items()}
 
 
 def run(controller, weather: str, start: tuple[int, int]) -> dict:
@@ -62,6 +94,7 @@ def main() -> None:
     parser.add_argument("--weather", default="dulles")
     parser.add_argument("--month", type=int, default=6)
     parser.add_argument("--day", type=int, default=1)
+    parser.add_argument("--no-annual", action="store_true", help="skip the annual DOE-benchmark table (~1 min)")
     args = parser.parse_args()
     controllers = {
         "NSU (default schedule)": NSUController(),
@@ -88,6 +121,25 @@ def main() -> None:
           f"{0.5 <= ratio_total <= 2.0}).")
     print("Note: the paper calls its 31,320 kWh 'HVAC electric use'; whether it includes lights, plugs or other "
           "loads (e.g. data-centre IT) is not stated.")
+    if args.no_annual:
+        return
+    ours = annual_end_uses("chicago")
+    doe = {k: v * DOE_BENCHMARK_FT2 * KWH_PER_KBTU / 1e3 for k, v in DOE_BENCHMARK_KBTU_PER_FT2.items()}
+    doe_lp = doe["interior lighting"] + doe["interior equipment"]
+    print("\nNSU, Chicago, whole year, against the DOE benchmark of the same building (Buildings Energy Data Book "
+          "3.6.9), MWh per year:\n")
+    print("| End use | This model | DOE benchmark | ratio |")
+    print("|---|---:|---:|---:|")
+    for name, d in (("cooling", doe["cooling"]), ("ventilation (fans)", doe["ventilation (fans)"])):
+        print(f"| {name} | {ours[name]:,.0f} | {d:,.0f} | {ours[name] / d:.2f} |")
+    hvac, doe_hvac = ours["cooling"] + ours["ventilation (fans)"], doe["cooling"] + doe["ventilation (fans)"]
+    print(f"| cooling + fans | {hvac:,.0f} | {doe_hvac:,.0f} | {hvac / doe_hvac:.2f} |")
+    lp = ours["lights and plugs"]
+    print(f"| lights and plugs | {lp:,.0f} | {doe_lp:,.0f} | {lp / doe_lp:.2f} |")
+    print(f"| electric heating (DOE: gas, not compared) | {ours['electric heating']:,.0f} | - | - |")
+    summer = PAPER_NSU_KWH_PER_WEEKDAY * 5 * 22 / 1e3
+    print(f"\nThe paper's 31,320 kWh per weekday, over the 22 weeks of May-September alone ({summer:,.0f} MWh), is "
+          f"{summer / doe_hvac:.1f}x the benchmark's cooling + fans for the whole year.")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,8 @@ from sb3_cdcem.envs.building import (
     FlatSetpointController,
     NSUController,
 )
-from sb3_cdcem.envs.thermal import ReducedOrderOffice, saturation_humidity_ratio
+from sb3_cdcem.envs.comfort import dynamic_clothing
+from sb3_cdcem.envs.thermal import BuildingParams, ReducedOrderOffice, saturation_humidity_ratio
 from sb3_cdcem.envs.weather import read_epw, resolve_weather
 
 WEEKDAY_JUNE = (6, 5)  # Dulles TMY: 5 June is a Monday
@@ -244,3 +245,32 @@ def test_info_reports_building_electricity():
         assert i["building_energy_kwh"] == pytest.approx(i["energy_kwh"] + i["lights_plugs_kw"] / 6.0)
         assert i["lights_plugs_kw"] > 0 and np.all((i["indoor_rh"] > 10) & (i["indoor_rh"] < 95))
     assert infos[66]["lights_plugs_kw"] > infos[0]["lights_plugs_kw"]  # 11:00 vs midnight
+
+
+def test_clothing_dynamic_by_default_and_fixed_on_request():
+    env = BuildingEnv(weather="dulles", start=WEEKDAY_JUNE, episode_days=1, warmup_days=0)
+    obs, _ = env.reset(seed=0)
+    m = env.model
+    day0 = env.start_day * env.steps_per_day
+    expected = dynamic_clothing(m.t_out[day0 + 6 * m.steps_per_hour])
+    # One value the whole day, in the observation and in the info, from that day's 06:00 temperature.
+    infos = []
+    for _ in range(env.steps_per_day):
+        assert obs[OBS_INDEX["clothing"]][0] == pytest.approx(expected, abs=1e-6)
+        obs, *_, info = env.step(np.zeros(5, dtype=np.float32))
+        infos.append(info)
+        # The zones' humidity, which PMV uses, is observed too.
+        assert np.allclose(obs[OBS_INDEX["zone_rh"]], info["indoor_rh"], atol=1e-3)
+    assert expected > 0.45 and np.allclose([i["clo"] for i in infos], expected)
+    # Lighter clothing makes the same room feel cooler.
+    fixed = BuildingEnv(weather="dulles", start=WEEKDAY_JUNE, episode_days=1, warmup_days=0,
+                        params=BuildingParams(clo=0.4))
+    fixed.reset(seed=0)
+    *_, info_fixed = fixed.step(np.zeros(5, dtype=np.float32))
+    assert info_fixed["clo"] == 0.4
+    assert np.allclose(info_fixed["zone_temps"], infos[0]["zone_temps"])
+    assert np.all(info_fixed["pmv"] < infos[0]["pmv"])
+    with pytest.raises(ValueError, match="clo"):
+        BuildingParams(clo="summer")
+    with pytest.raises(ValueError, match="clo"):
+        BuildingParams(clo=0.0)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from pythermalcomfort.models import pmv_ppd_iso
 
-from sb3_cdcem.envs.comfort import pmv, ppd
+from sb3_cdcem.envs.comfort import dynamic_clothing, pmv, ppd
 
 
 def test_pmv_matches_pythermalcomfort_on_a_grid():
@@ -27,3 +27,16 @@ def test_comfort_band_of_the_task():
 
 def test_scalar_input():
     assert pmv(25.0, 25.0, 0.1, 50.0, 1.2, 0.5).shape == ()
+
+
+def test_dynamic_clothing_matches_pythermalcomfort():
+    from pythermalcomfort.models import clo_tout
+
+    t = np.linspace(-15.0, 35.0, 101)
+    ref = np.asarray(clo_tout(tout=t, units="SI").clo_tout)
+    assert np.max(np.abs(dynamic_clothing(t) - ref)) < 0.006  # pythermalcomfort rounds to 0.01
+    # Continuous at the joints, and warmer mornings mean lighter clothing.
+    assert np.all(np.diff(dynamic_clothing(t)) <= 1e-12)
+    for joint in (-5.0, 5.0, 26.0):
+        assert abs(dynamic_clothing(joint - 1e-9) - dynamic_clothing(joint)) < 3e-3  # rounded coefficients
+    assert dynamic_clothing(30.0) == pytest.approx(0.46)

@@ -40,6 +40,8 @@ OBS_FIELDS: tuple[tuple[str, int, float, float], ...] = (
     ("chiller_starts", 1, 0.0, 200.0),  # chiller starts so far today
     ("forecast_temp", len(FORECAST_HOURS), -50.0, 60.0),  # outdoor dry bulb in 1, 2, 3 h [C]
     ("forecast_ghi", len(FORECAST_HOURS), 0.0, 1500.0),  # GHI in 1, 2, 3 h [W/m2]
+    ("clothing", 1, 0.0, 2.0),  # occupants' clothing insulation today [clo] (BuildingParams.clo)
+    ("zone_rh", N_ZONES, 0.0, 100.0),  # zone relative humidity at the step's start [%]
 )
 OBS_INDEX: dict[str, slice] = {}
 _start = 0
@@ -195,7 +197,8 @@ class BuildingEnv(gym.Env):
         p = self.params
         t_rad = p.radiant_air_weight * res.t_air + (1.0 - p.radiant_air_weight) * res.t_mass
         rh = m.indoor_rh(res.t_air, res.w_in)
-        zone_pmv = pmv(res.t_air, t_rad, p.air_speed, rh, p.met, p.clo)
+        clo = float(m.clothing[k % m.n_steps_year])
+        zone_pmv = pmv(res.t_air, t_rad, p.air_speed, rh, p.met, clo)
         occupied = bool(m.occupancy[k % m.n_steps_year] >= schedules.OCCUPIED_THRESHOLD)
         cost_comfort = float(occupied and bool(np.any(np.abs(zone_pmv) > 0.5)))
         cost_chiller = float(started and self.starts_today > 2)
@@ -217,6 +220,7 @@ class BuildingEnv(gym.Env):
             "zone_temps": res.t_air.copy(),
             "mass_temps": res.t_mass.copy(),
             "pmv": zone_pmv,
+            "clo": clo,
             "setpoints": np.asarray(setpoint, dtype=np.float64).copy(),
             "occupied": occupied,
             "chiller_on": self.chiller_on,
@@ -244,7 +248,7 @@ class BuildingEnv(gym.Env):
         obs = np.concatenate([
             self.t_air, [m.t_out[k], m.rh_out[k], m.ghi[k], np.sin(ang), np.cos(ang)], onehot,
             [m.occupancy[k]], self.prev_setpoint, [float(self.chiller_on), float(self.starts_today)],
-            m.t_out[fk], m.ghi[fk],
+            m.t_out[fk], m.ghi[fk], [m.clothing[k]], m.indoor_rh(self.t_air, self.w_in),
         ]).astype(np.float32)
         return np.clip(obs, self._obs_low, self._obs_high)
 

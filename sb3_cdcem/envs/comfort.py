@@ -91,3 +91,21 @@ def ppd(pmv_value: np.ndarray) -> np.ndarray:
     :return: same shape
     """
     return 100.0 - 95.0 * np.exp(-0.03353 * pmv_value ** 4 - 0.2179 * pmv_value ** 2)
+
+
+def dynamic_clothing(t_out_6am: np.ndarray | float) -> np.ndarray:
+    """Clothing insulation [clo] predicted from the outdoor air temperature at 06:00.
+
+    The dynamic predictive clothing model of Schiavon and Lee (2013, Building and Environment 59,
+    250-260), which ASHRAE 55 accepts for mechanically conditioned offices in place of a fixed
+    value: 1.0 clo below -5 C, ``0.818 - 0.0364 t`` from -5 to 5 C, ``10 ** (-0.1635 - 0.0066 t)``
+    from 5 to 26 C and 0.46 clo above (continuous at every joint). A cool summer morning gives
+    about 0.6 clo, a warm one 0.46-0.5.
+
+    :param t_out_6am: outdoor dry bulb at 06:00 of the day [C], any shape
+    :return: same shape
+    """
+    t = np.asarray(t_out_6am, dtype=np.float64)
+    return np.where(t < -5.0, 1.0,
+                    np.where(t < 5.0, 0.818 - 0.0364 * t,
+                             np.where(t < 26.0, 10.0 ** (-0.1635 - 0.0066 * t), 0.46)))

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sb3_cdcem.envs import schedules
+from sb3_cdcem.envs.comfort import dynamic_clothing
 from sb3_cdcem.envs.weather import (
     EPWData,
     facade_irradiance,
@@ -124,7 +125,7 @@ class BuildingParams:
     # Comfort inputs.
     radiant_air_weight: float = 0.5  # T_r = w T_a + (1 - w) T_m
     met: float = 1.2
-    clo: float = 0.5
+    clo: float | str = "dynamic"  # [clo], or "dynamic": ASHRAE 55's predictive model from the 06:00 outdoor temperature
     air_speed: float = 0.1  # m/s
 
     def __post_init__(self) -> None:
@@ -135,6 +136,11 @@ class BuildingParams:
             raise ValueError("n_floors and n_chillers must be at least 1.")
         if not 0.0 <= self.chiller_off_fraction <= self.chiller_on_fraction:
             raise ValueError("Chiller hysteresis needs 0 <= chiller_off_fraction <= chiller_on_fraction.")
+        if isinstance(self.clo, str):
+            if self.clo != "dynamic":
+                raise ValueError(f"clo must be a clothing insulation in clo (e.g. 0.5) or 'dynamic', got {self.clo!r}.")
+        elif not self.clo > 0:
+            raise ValueError(f"clo must be positive, got {self.clo}.")
 
 
 @dataclass
@@ -252,6 +258,11 @@ class ReducedOrderOffice:
         solar[:, 1:] = transmitted * self.window_area[None, 1:]
         self.solar_gain = solar  # W per zone, one floor
         self.occupancy = schedules.lookup(schedules.OCCUPANCY, self.weekday, self.hour_of_day)
+        if isinstance(p.clo, str):  # "dynamic": each day's clothing from that day's 06:00 outdoor temperature
+            t_6am = self.t_out[np.minimum(day * 24 * sph + 6 * sph, n - 1)]
+            self.clothing = dynamic_clothing(t_6am)
+        else:
+            self.clothing = np.full(n, float(p.clo))
         light = schedules.lookup(schedules.LIGHTS, self.weekday, self.hour_of_day)
         equip = schedules.lookup(schedules.EQUIPMENT, self.weekday, self.hour_of_day)
         self.available = schedules.lookup(schedules.HVAC_AVAILABLE, self.weekday, self.hour_of_day)
