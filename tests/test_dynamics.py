@@ -209,18 +209,19 @@ def test_folded_forward_matches_reference(hidden: tuple[int, ...]) -> None:
     model.input_normalizer.update(th.cat([obs, act], dim=-1))
     model.target_normalizer.update(nxt - obs)
     members = th.tensor([3, 1])
+    model.elite_idx.copy_(members)  # fold_weights() folds the elites
     o, a = obs[:100].reshape(2, 50, 3), act[:100].reshape(2, 50, 2)
     ref_mean, ref_logvar = model._to_original(*model._forward_normalized(model._inputs(o, a), members))
-    mean, std = model._forward_folded(o, a, members)
+    mean, std = model._forward_folded(o, a, model.fold_weights())
     assert th.allclose(mean, ref_mean, atol=1e-10)
     assert th.allclose(std, th.exp(0.5 * ref_logvar), atol=1e-10)
     with th.no_grad():  # the in-place variant
-        mean, std = model._forward_folded(o, a, members)
+        mean, std = model._forward_folded(o, a, model.fold_weights())
     assert th.allclose(mean, ref_mean, atol=1e-10)
     assert th.allclose(std, th.exp(0.5 * ref_logvar), atol=1e-10)
     # Saturated raw log-variances stay finite, with finite gradients.
     model.output.bias.data[..., 3:] = -1e4
-    mean, std = model._forward_folded(o, a, members)
+    mean, std = model._forward_folded(o, a, model.fold_weights())
     std.sum().backward()
     assert th.isfinite(std).all() and th.isfinite(model.output.bias.grad).all()
     assert th.allclose(std, th.exp(0.5 * model.min_logvar.detach()) * model.target_normalizer.std, rtol=1e-6)

@@ -122,6 +122,27 @@ def test_max_aggregation_and_noise() -> None:
     th.testing.assert_close(d1, d2)
 
 
+@pytest.mark.parametrize("propagation", ["tsinf", "ts1"])
+def test_noise_shared_by_candidates_equals_its_expanded_layout(propagation: str) -> None:
+    """``H x P x 1 x O`` noise is the same as that draw repeated for every sequence in the particle layout."""
+    model, _ = _linear_ensemble(logvar=-1.0)
+    g = th.Generator().manual_seed(4)
+    b, n, h, p = 2, 5, 6, 2 * ENS
+    obs0 = th.randn(b, OBS, generator=g)
+    actions = th.rand(b, n, h, ACT, generator=g) * 2 - 1
+    shared = th.randn(h, p, 1, OBS, generator=g)
+    full = shared.expand(h, p, b * n, OBS).reshape(h, p * b * n, OBS)
+    out = [model_rollout(model, obs0, actions, reward_fn, cost_fn, n_particles=p, propagation=propagation,
+                         generator=th.Generator().manual_seed(0), noise=z) for z in (shared, full)]
+    th.testing.assert_close(out[0], out[1])
+    # Every candidate sees the same noise paths: identical sequences score identically.
+    same = actions[:, :1].expand(b, n, h, ACT)
+    ret, _ = model_rollout(model, obs0, same, reward_fn, cost_fn, n_particles=p, propagation="tsinf", noise=shared)
+    th.testing.assert_close(ret, ret[:, :1].expand(b, n))
+    with pytest.raises(ValueError, match="H x P x 1 x O"):
+        model_rollout(model, obs0, actions, reward_fn, cost_fn, n_particles=p, noise=shared[:, :1])
+
+
 def test_bad_arguments() -> None:
     model, _ = _linear_ensemble()
     obs0, actions = th.zeros(2, OBS), th.zeros(2, 3, 4, ACT)

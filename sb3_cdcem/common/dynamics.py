@@ -12,6 +12,7 @@ The log-variance bounds ``min_logvar`` / ``max_logvar`` apply in the z-scored un
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 import torch as th
@@ -95,6 +96,24 @@ class EnsembleLinear(nn.Module):
 
     def extra_repr(self) -> str:
         return f"ensemble_size={self.ensemble_size}, in_features={self.in_features}, out_features={self.out_features}"
+
+
+class FoldedWeights(NamedTuple):
+    """An ensemble's weights with its normalisers folded in (:meth:`ProbabilisticEnsemble.fold_weights`).
+
+    Shapes for ``K`` members, observation ``O``, action ``A``, first hidden width ``U``: ``w_obs``
+    ``K x O x U``, ``w_act`` ``K x A x U``, ``b_in`` ``K x 1 x U``; ``layers`` the later ``(weight, bias)``
+    pairs, the last one giving ``[delta mean, raw log-variance]`` (``2O`` columns); ``c0``, ``c1`` and
+    ``max_logvar`` (each ``O``) turn the raw log-variance into the soft-bounded std.
+    """
+
+    w_obs: th.Tensor
+    w_act: th.Tensor
+    b_in: th.Tensor
+    layers: list[tuple[th.Tensor, th.Tensor]]
+    c1: th.Tensor
+    c0: th.Tensor
+    max_logvar: th.Tensor
 
 
 class ProbabilisticEnsemble(nn.Module):
@@ -182,55 +201,64 @@ class ProbabilisticEnsemble(nn.Module):
         logvar = self.min_logvar + nn.functional.softplus(logvar - self.min_logvar)
         return mean, logvar
 
+    def fold_weights(self) -> FoldedWeights:
+        """The elites' weights with the normalisers folded in, for :meth:`step`'s fast paths.
+
+        A rollout computes this once and passes it to every step (``step(..., folded=...)``), instead of
+        each step folding (and slicing) the weights again. Differentiable in the parameters.
+
+        :return: the folded weights of the elites (of every member when all are elites)
+        """
+        members = None if self.n_elites == self.ensemble_size else self.elite_idx
+        o = self.obs_dim
+        layers: list[tuple[th.Tensor, th.Tensor]] = []
+        for i, layer in enumerate([*self.hidden, self.output]):
+            assert isinstance(layer, EnsembleLinear)
+            w = layer.weight if members is None else layer.weight[members]  # K x I x U
+            b = layer.bias if members is None else layer.bias[members]  # K x 1 x U
+            if i == len(self.hidden):  # output: the target scale into the mean columns, in one matrix
+                sd, mu = self.target_normalizer.std, self.target_normalizer.mean
+                w = th.cat([w[..., :o] * sd, w[..., o:]], dim=-1)
+                b = th.cat([b[..., :o] * sd + mu, b[..., o:]], dim=-1)
+            layers.append((w, b))
+        # First layer: fold the input z-score in, and take obs and action apart (no concatenation).
+        w, b = layers[0]
+        w = w * (1.0 / self.input_normalizer.std)[:, None]
+        b = b - th.matmul(self.input_normalizer.mean, w).unsqueeze(1)
+        mx, mn = self.max_logvar, self.min_logvar
+        sd = self.target_normalizer.std
+        return FoldedWeights(
+            w_obs=w[:, :o].contiguous(), w_act=w[:, o:].contiguous(), b_in=b, layers=layers[1:],
+            c1=th.exp(mx - mn), c0=th.exp(0.5 * mn) * sd, max_logvar=mx,
+        )
+
     def _forward_folded(
-        self, obs: th.Tensor, action: th.Tensor, members: th.Tensor | None
+        self, obs: th.Tensor, action: th.Tensor, folded: FoldedWeights
     ) -> tuple[th.Tensor, th.Tensor]:
-        """Members' delta mean and std in original units, with the normalisers folded into the weights.
+        """Members' delta mean and std in original units, from weights with the normalisers folded in.
 
         The same function as ``_to_original(*_forward_normalized(normalize([obs, action])))``, computed with
         fewer passes over the particles (the planner's hot path): the input z-score is folded into the
         first layer, which takes ``obs`` and ``action`` apart (no concatenation), and the target scale
-        into the output layer.
+        into the output layer, whose mean and log-variance columns are one matrix product.
 
         :param obs: observations ``K x B x O``
         :param action: actions ``K x B x A``
-        :param members: ``K`` member indices, or None for all members (``K = E``)
-        :return: delta mean and std, each ``K x B x O``
+        :param folded: :meth:`fold_weights` of the same parameters
+        :return: delta mean and std, each ``K x B x O`` (views into one ``K x B x 2O`` result)
         """
         o = self.obs_dim
-        inv = 1.0 / self.input_normalizer.std
-        x: th.Tensor | None = None
-
-        def affine(layer: EnsembleLinear, cols: slice, scale: th.Tensor | None, shift: th.Tensor | None) -> th.Tensor:
-            w = layer.weight if members is None else layer.weight[members]  # K x I x U
-            b = layer.bias if members is None else layer.bias[members]  # K x 1 x U
-            w, b = w[..., cols], b[..., cols]
-            if scale is not None:
-                w, b = w * scale, b * scale
-            if shift is not None:
-                b = b + shift
-            if x is not None:
-                return th.baddbmm(b, x, w)
-            # First layer: fold the input z-score in, and take obs and action apart (no concatenation).
-            w = w * inv[:, None]
-            b = b - th.matmul(self.input_normalizer.mean, w).unsqueeze(1)
-            return th.baddbmm(th.baddbmm(b, obs, w[:, :o]), action, w[:, o:])
-
-        everything = slice(None)
         in_place = not th.is_grad_enabled() and isinstance(self.activation, nn.ReLU)
-        for layer in self.hidden:
-            assert isinstance(layer, EnsembleLinear)
-            pre = affine(layer, everything, None, None)
-            x = pre.relu_() if in_place else self.activation(pre)
-        sd, mu = self.target_normalizer.std, self.target_normalizer.mean
-        mean = affine(self.output, slice(0, o), sd, mu)
-        raw = affine(self.output, slice(o, 2 * o), None, None)
+        x = th.baddbmm(th.baddbmm(folded.b_in, obs, folded.w_obs), action, folded.w_act)
+        for w, b in folded.layers:
+            x = x.relu_() if in_place else self.activation(x)
+            x = th.baddbmm(b, x, w)
+        mean, raw = x[..., :o], x[..., o:]
         # The soft-bounded log-variance lv = mn + softplus(mx - softplus(mx - raw) - mn) gives, since
         # exp(softplus(y)) = 1 + exp(y), std = exp(mn / 2) * sqrt(1 + exp(mx - mn) / (1 + exp(mx - raw))):
         # two exp-free softplus passes become one exp (clamped so that it stays finite, where the
         # function is flat anyway).
-        mx, mn = self.max_logvar, self.min_logvar
-        c1, c0 = th.exp(mx - mn), th.exp(0.5 * mn) * sd
+        mx, c1, c0 = folded.max_logvar, folded.c1, folded.c0
         if in_place:
             std = th.sub(mx, raw).clamp_max_(80.0).exp_().add_(1.0).reciprocal_().mul_(c1).add_(1.0).sqrt_().mul_(c0)
         else:
@@ -440,6 +468,7 @@ class ProbabilisticEnsemble(nn.Module):
         generator: th.Generator | None = None,
         deterministic: bool = False,
         noise: th.Tensor | None = None,
+        folded: FoldedWeights | None = None,
     ) -> th.Tensor:
         """Propagate ``M`` particles one step with the elite members (differentiable in obs and action).
 
@@ -460,7 +489,10 @@ class ProbabilisticEnsemble(nn.Module):
         :param member_idx: for ``"tsinf"``, the elite of each particle, LongTensor ``M`` (optional)
         :param generator: random generator (on the module's device, or CPU) for members and noise
         :param deterministic: return the mean prediction without noise
-        :param noise: standard normal noise ``M x O`` to use instead of drawing it (common random numbers)
+        :param noise: standard normal noise to use instead of drawing it (common random numbers): ``M x O``, or
+            ``P x 1 x O`` shared by the ``M / P`` consecutive particles of each block (the rollout's layout)
+        :param folded: :meth:`fold_weights` of the current parameters, computed once per rollout (default:
+            folded here)
         :return: next observations ``M x O``
         """
         if obs.ndim != 2 or action.ndim != 2 or obs.shape[0] != action.shape[0]:
@@ -480,7 +512,8 @@ class ProbabilisticEnsemble(nn.Module):
                         "pass member_idx (the elite of each particle) or use a multiple of n_elites particles."
                     )
                 mean, std = self._forward_folded(
-                    obs.reshape(n_el, m // n_el, -1), action.reshape(n_el, m // n_el, -1), elites
+                    obs.reshape(n_el, m // n_el, -1), action.reshape(n_el, m // n_el, -1),
+                    folded if folded is not None else self.fold_weights(),
                 )
                 return self._sample(obs, mean.reshape(m, -1), std.reshape(m, -1), generator, deterministic, noise)
             else:
@@ -494,7 +527,8 @@ class ProbabilisticEnsemble(nn.Module):
             if m % n_el == 0:
                 perm = th.randperm(m, generator=generator, device=rdev).to(x.device)
                 mean_p, std_p = self._forward_folded(
-                    obs[perm].view(n_el, m // n_el, -1), action[perm].view(n_el, m // n_el, -1), elites
+                    obs[perm].view(n_el, m // n_el, -1), action[perm].view(n_el, m // n_el, -1),
+                    folded if folded is not None else self.fold_weights(),
                 )
                 inverse = th.empty_like(perm)
                 inverse[perm] = th.arange(m, device=x.device)
@@ -520,9 +554,13 @@ class ProbabilisticEnsemble(nn.Module):
         deterministic: bool,
         noise: th.Tensor | None,
     ) -> th.Tensor:
-        """``obs + mean + std * eps`` (``obs + mean`` when deterministic); all ``M x O``."""
+        """``obs + mean + std * eps`` (``obs + mean`` when deterministic); all ``M x O``, or ``noise`` ``P x 1 x O``."""
         if deterministic:
             return obs + mean
+        if noise is not None and noise.ndim == 3:  # one draw per block of particles, broadcast over the block
+            m, o = obs.shape
+            out = th.addcmul((obs + mean).reshape(noise.shape[0], -1, o), std.reshape(noise.shape[0], -1, o), noise)
+            return out.reshape(m, o)
         if noise is None:
             noise = th.randn(
                 mean.shape, generator=generator, device=_rand_device(generator, mean.device), dtype=mean.dtype

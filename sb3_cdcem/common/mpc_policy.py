@@ -220,7 +220,8 @@ class MPCPolicy(BasePolicy):
         :param obs: start observations ``B x O``
         :param latent: latent plans ``B x N x D``
         :param generator: noise generator of the rollouts (default: the policy's)
-        :param noise: transition noise ``H x (P * B * N) x O`` to reuse (see ``model_rollout``), or None
+        :param noise: transition noise ``H x (P * B * N) x O`` or ``H x P x 1 x O`` to reuse (see
+            ``model_rollout``), or None
         :return: planned return ``B x N`` and planned cost ``B x N``
         """
         actions = self.decoder(latent)  # B x N x H x A
@@ -253,9 +254,10 @@ class MPCPolicy(BasePolicy):
             mean = self.latent_centre.expand(obs.shape[0], -1)
         std = self.latent_init_std.expand(obs.shape[0], -1)
         gen = generator if generator is not None else self.generator()
-        # Common random numbers: one draw of transition noise serves every planner iteration, so that the
-        # iterations compare plans under the same model randomness (and the draws cost once, not M times).
-        shape = (self.horizon, self.n_particles * obs.shape[0] * config.n_samples, self.obs_dim)
+        # Common random numbers: one draw of transition noise serves every planner iteration and every
+        # candidate (particle p of every action sequence sees the same noise path), so that plans are
+        # compared under the same model randomness, and the draws cost H x P x O, not M x H x P x B x N x O.
+        shape = (self.horizon, self.n_particles, 1, self.obs_dim)
         noise = th.randn(shape, generator=gen, device=gen.device, dtype=obs.dtype).to(obs.device)
 
         def objective(z: th.Tensor) -> tuple[th.Tensor, th.Tensor]:

@@ -53,9 +53,10 @@ def model_rollout(
     :param cost_aggregation: ``"mean"`` over particles, or ``"max"`` (worst particle, the RCE rule)
     :param generator: random generator for member choice and noise
     :param deterministic: propagate the predicted means without noise
-    :param noise: standard normal noise of the transitions, ``H x (P * B * N) x O`` in the particle layout,
-        to reuse the same draws across calls (common random numbers across planner iterations); drawn
-        from ``generator`` when None
+    :param noise: standard normal noise of the transitions, to reuse the same draws across calls (common
+        random numbers across planner iterations): ``H x (P * B * N) x O`` in the particle layout, or
+        ``H x P x 1 x O``, one draw per particle index shared by every action sequence (common random
+        numbers across candidates too); drawn from ``generator`` when None
     :return: planned return ``sum_t gamma^t r_t`` averaged over particles, ``B x N``; and planned cost
         ``sum_t c_t`` averaged (``"mean"``) or maximised (``"max"``) over particles, ``B x N``
     """
@@ -80,14 +81,17 @@ def model_rollout(
     b, n, horizon, a_dim = actions.shape
     bn, m = b * n, n_part * b * n
 
-    if noise is not None and noise.shape != (horizon, m, obs0.shape[1]):
+    o_dim = obs0.shape[1]
+    if noise is not None and noise.shape not in ((horizon, m, o_dim), (horizon, n_part, 1, o_dim)):
         raise ValueError(
-            f"noise must have shape H x (P*B*N) x O = {(horizon, m, obs0.shape[1])}, got {tuple(noise.shape)}."
+            f"noise must have shape H x (P*B*N) x O = {(horizon, m, o_dim)} or H x P x 1 x O = "
+            f"{(horizon, n_part, 1, o_dim)}, got {tuple(noise.shape)}."
         )
     member_idx = None
     if propagation == "tsinf" and n_part % n_el != 0:
         member_idx = (th.arange(n_part, device=obs0.device) % n_el).repeat_interleave(bn)
 
+    folded = dynamics.fold_weights()  # once per rollout, not once per step
     state = obs0.unsqueeze(1).expand(b, n, -1).reshape(1, bn, -1).expand(n_part, -1, -1).reshape(m, -1)
     ret = obs0.new_zeros(n_part, b, n)
     cost = obs0.new_zeros(n_part, b, n)
@@ -96,7 +100,7 @@ def model_rollout(
         act = actions[:, :, t].reshape(1, bn, a_dim).expand(n_part, -1, -1).reshape(m, a_dim)
         next_state = dynamics.step(
             state, act, propagation, member_idx=member_idx, generator=generator, deterministic=deterministic,
-            noise=None if noise is None else noise[t],
+            noise=None if noise is None else noise[t], folded=folded,
         )
         ret = ret + discount * reward_fn(state, act, next_state).reshape(n_part, b, n)
         cost = cost + cost_fn(state, act, next_state).reshape(n_part, b, n)
