@@ -103,17 +103,16 @@ class FoldedWeights(NamedTuple):
 
     Shapes for ``K`` members, observation ``O``, action ``A``, first hidden width ``U``: ``w_obs``
     ``K x O x U``, ``w_act`` ``K x A x U``, ``b_in`` ``K x 1 x U``; ``layers`` the later ``(weight, bias)``
-    pairs, the last one giving ``[delta mean, raw log-variance]`` (``2O`` columns); ``c0``, ``c1`` and
-    ``max_logvar`` (each ``O``) turn the raw log-variance into the soft-bounded std.
+    pairs, the last one giving ``[delta mean, raw log-variance - max_logvar]`` (``2O`` columns); the
+    soft-bounded variance is ``var0 + var1 * sigmoid(that)`` (``var0``, ``var1``: ``O``).
     """
 
     w_obs: th.Tensor
     w_act: th.Tensor
     b_in: th.Tensor
     layers: list[tuple[th.Tensor, th.Tensor]]
-    c1: th.Tensor
-    c0: th.Tensor
-    max_logvar: th.Tensor
+    var0: th.Tensor
+    var1: th.Tensor
 
 
 class ProbabilisticEnsemble(nn.Module):
@@ -225,11 +224,20 @@ class ProbabilisticEnsemble(nn.Module):
         w, b = layers[0]
         w = w * (1.0 / self.input_normalizer.std)[:, None]
         b = b - th.matmul(self.input_normalizer.mean, w).unsqueeze(1)
+        # The soft-bounded log-variance lv = mn + softplus(mx - softplus(mx - raw) - mn) gives, since
+        # exp(softplus(y)) = 1 + exp(y), var = sd^2 (exp(mn) + exp(mx) sigmoid(raw - mx)): with mx taken
+        # into the output bias, the std is sqrt(v0 + v1 * sigmoid(raw')), three passes over the particles
+        # (sigmoid saturates to 0 or 1, so no clamp is needed, and its gradient stays finite).
         mx, mn = self.max_logvar, self.min_logvar
-        sd = self.target_normalizer.std
+        v0 = th.exp(mn) * self.target_normalizer.std**2
+        if len(layers) > 1:
+            w_out, b_out = layers[-1]
+            layers[-1] = (w_out, th.cat([b_out[..., :o], b_out[..., o:] - mx], dim=-1))
+        else:  # no hidden layer: the output layer is the first one
+            b = th.cat([b[..., :o], b[..., o:] - mx], dim=-1)
         return FoldedWeights(
             w_obs=w[:, :o].contiguous(), w_act=w[:, o:].contiguous(), b_in=b, layers=layers[1:],
-            c1=th.exp(mx - mn), c0=th.exp(0.5 * mn) * sd, max_logvar=mx,
+            var0=v0, var1=th.exp(mx) * self.target_normalizer.std**2,
         )
 
     def _forward_folded(
@@ -248,22 +256,16 @@ class ProbabilisticEnsemble(nn.Module):
         :return: delta mean and std, each ``K x B x O`` (views into one ``K x B x 2O`` result)
         """
         o = self.obs_dim
-        in_place = not th.is_grad_enabled() and isinstance(self.activation, nn.ReLU)
-        x = th.baddbmm(th.baddbmm(folded.b_in, obs, folded.w_obs), action, folded.w_act)
+        no_grad = not th.is_grad_enabled()
+        in_place = no_grad and isinstance(self.activation, nn.ReLU)
+        x = th.baddbmm(folded.b_in, obs, folded.w_obs)
+        x = x.baddbmm_(action, folded.w_act) if no_grad else th.baddbmm(x, action, folded.w_act)
         for w, b in folded.layers:
             x = x.relu_() if in_place else self.activation(x)
             x = th.baddbmm(b, x, w)
-        mean, raw = x[..., :o], x[..., o:]
-        # The soft-bounded log-variance lv = mn + softplus(mx - softplus(mx - raw) - mn) gives, since
-        # exp(softplus(y)) = 1 + exp(y), std = exp(mn / 2) * sqrt(1 + exp(mx - mn) / (1 + exp(mx - raw))):
-        # two exp-free softplus passes become one exp (clamped so that it stays finite, where the
-        # function is flat anyway).
-        mx, c1, c0 = folded.max_logvar, folded.c1, folded.c0
-        if in_place:
-            std = th.sub(mx, raw).clamp_max_(80.0).exp_().add_(1.0).reciprocal_().mul_(c1).add_(1.0).sqrt_().mul_(c0)
-        else:
-            std = c0 * th.sqrt(1.0 + c1 / (1.0 + th.exp((mx - raw).clamp_max(80.0))))
-        return mean, std
+        mean = x[..., :o]
+        var = th.addcmul(folded.var0, folded.var1, th.sigmoid(x[..., o:]))
+        return mean, (var.sqrt_() if no_grad else var.sqrt())
 
     def _inputs(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
         """:return: z-scored ``[obs, action]``, ``... x (O + A)``"""
