@@ -25,6 +25,7 @@ def _final_episode(model) -> tuple[float, float, bool]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1500)  # about 3 min alone; several times that beside the other slow tests on 2 cores
 def test_mpc_cdcem_reaches_goal_and_violates_less_than_mpc_cem() -> None:
     cem = MPCCEM("MlpPolicy", "SafeHazardPoint-v0", **SETTINGS)
     cem.learn(1000)
