@@ -229,7 +229,7 @@ class ProbabilisticEnsemble(nn.Module):
         # into the output bias, the std is sqrt(v0 + v1 * sigmoid(raw')), three passes over the particles
         # (sigmoid saturates to 0 or 1, so no clamp is needed, and its gradient stays finite).
         mx, mn = self.max_logvar, self.min_logvar
-        v0 = th.exp(mn) * self.target_normalizer.std**2
+        sd2 = self.target_normalizer.std**2
         if len(layers) > 1:
             w_out, b_out = layers[-1]
             layers[-1] = (w_out, th.cat([b_out[..., :o], b_out[..., o:] - mx], dim=-1))
@@ -237,7 +237,7 @@ class ProbabilisticEnsemble(nn.Module):
             b = th.cat([b[..., :o], b[..., o:] - mx], dim=-1)
         return FoldedWeights(
             w_obs=w[:, :o].contiguous(), w_act=w[:, o:].contiguous(), b_in=b, layers=layers[1:],
-            var0=v0, var1=th.exp(mx) * self.target_normalizer.std**2,
+            var0=th.exp(mn) * sd2, var1=th.exp(mx) * sd2,
         )
 
     def _forward_folded(
