@@ -215,10 +215,10 @@ class ProbabilisticEnsemble(nn.Module):
             assert isinstance(layer, EnsembleLinear)
             w = layer.weight if members is None else layer.weight[members]  # K x I x U
             b = layer.bias if members is None else layer.bias[members]  # K x 1 x U
-            if i == len(self.hidden):  # output: the target scale into the mean columns, in one matrix
+            if i == len(self.hidden):  # output: the target scale into the mean columns, max_logvar into the rest
                 sd, mu = self.target_normalizer.std, self.target_normalizer.mean
                 w = th.cat([w[..., :o] * sd, w[..., o:]], dim=-1)
-                b = th.cat([b[..., :o] * sd + mu, b[..., o:]], dim=-1)
+                b = th.cat([b[..., :o] * sd + mu, b[..., o:] - self.max_logvar], dim=-1)
             layers.append((w, b))
         # First layer: fold the input z-score in, and take obs and action apart (no concatenation).
         w, b = layers[0]
@@ -226,18 +226,12 @@ class ProbabilisticEnsemble(nn.Module):
         b = b - th.matmul(self.input_normalizer.mean, w).unsqueeze(1)
         # The soft-bounded log-variance lv = mn + softplus(mx - softplus(mx - raw) - mn) gives, since
         # exp(softplus(y)) = 1 + exp(y), var = sd^2 (exp(mn) + exp(mx) sigmoid(raw - mx)): with mx taken
-        # into the output bias, the std is sqrt(v0 + v1 * sigmoid(raw')), three passes over the particles
+        # into the output bias (above), the std is sqrt(v0 + v1 * sigmoid(raw')), three passes over the particles
         # (sigmoid saturates to 0 or 1, so no clamp is needed, and its gradient stays finite).
-        mx, mn = self.max_logvar, self.min_logvar
         sd2 = self.target_normalizer.std**2
-        if len(layers) > 1:
-            w_out, b_out = layers[-1]
-            layers[-1] = (w_out, th.cat([b_out[..., :o], b_out[..., o:] - mx], dim=-1))
-        else:  # no hidden layer: the output layer is the first one
-            b = th.cat([b[..., :o], b[..., o:] - mx], dim=-1)
         return FoldedWeights(
             w_obs=w[:, :o].contiguous(), w_act=w[:, o:].contiguous(), b_in=b, layers=layers[1:],
-            var0=th.exp(mn) * sd2, var1=th.exp(mx) * sd2,
+            var0=th.exp(self.min_logvar) * sd2, var1=th.exp(self.max_logvar) * sd2,
         )
 
     def _forward_folded(
