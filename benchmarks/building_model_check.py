@@ -27,7 +27,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 
-from sb3_cdcem.common.rollout import model_rollout
+from sb3_cdcem.common.planning.rollout import model_rollout
 from sb3_cdcem.envs.building import OBS_INDEX
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -30,14 +30,14 @@ import numpy as np
 import torch as th
 
 from sb3_cdcem import MPCCDCEM
-from sb3_cdcem.common import cem
+from sb3_cdcem.common.planning import cem
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import reproduce_point_goal as R  # noqa: E402  (a sibling script: its settings and helpers)
 
 
 class PoolRecorder:
-    """Wraps :func:`sb3_cdcem.common.cem.elite_weights` and records the pool of the planning calls."""
+    """Wraps :func:`sb3_cdcem.common.planning.cem.elite_weights` and records the pool of the planning calls."""
 
     def __init__(self) -> None:
         self.active: list[bool] = []

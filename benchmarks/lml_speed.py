@@ -1,4 +1,4 @@
-"""Speed and accuracy of the LML projection (``sb3_cdcem.common.lml.lml``).
+"""Speed and accuracy of the LML projection (``sb3_cdcem.common.planning.lml.lml``).
 
 Prints a Markdown table: median forward and forward+backward times, and the worst
 ``|row sum - k|`` (the sum taken in float64), for float32 and float64 inputs.
@@ -19,7 +19,7 @@ import argparse
 import torch
 from torch.utils import benchmark
 
-from sb3_cdcem.common.lml import lml
+from sb3_cdcem.common.planning.lml import lml
 
 CASES: list[tuple[int, int, int]] = [(1, 500, 50), (64, 500, 50), (256, 1000, 100), (16, 10000, 1000)]
 

@@ -12,8 +12,8 @@ from collections.abc import Callable
 
 import torch as th
 
-from sb3_cdcem.common.dynamics import ProbabilisticEnsemble
-from sb3_cdcem.common.rollout import model_rollout
+from sb3_cdcem.common.models.ensemble import ProbabilisticEnsemble
+from sb3_cdcem.common.planning.rollout import model_rollout
 from sb3_cdcem.envs.hazard_point import HazardPointEnv
 
 

@@ -28,7 +28,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_cdcem.envs  # noqa: F401  (registers the environments)
-from sb3_cdcem.common.safety import costs_from_infos
+from sb3_cdcem.common.cost_signal import costs_from_infos
 from sb3_cdcem.cpo import CPO
 from sb3_cdcem.ppo_lagrangian import PPOLagrangian
 

@@ -18,8 +18,8 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
-from sb3_cdcem.common.cem import CEMConfig
-from sb3_cdcem.common.mpc_policy import MPCPolicy
+from sb3_cdcem.common.mpc.policies import MPCPolicy
+from sb3_cdcem.common.planning.cem import CEMConfig
 
 OBS, ACT, N, K, M, H, HL = 60, 2, 500, 50, 5, 24, 4
 ENSEMBLE, HIDDEN, DECODER = 5, (64, 64, 64), (256, 256)

@@ -30,8 +30,8 @@ import numpy as np
 import torch as th
 
 import sb3_cdcem.envs  # noqa: F401
-from sb3_cdcem.common.dynamics import ProbabilisticEnsemble
-from sb3_cdcem.common.structure import StructuredDynamics
+from sb3_cdcem.common.models.ensemble import ProbabilisticEnsemble
+from sb3_cdcem.common.models.structure import StructuredDynamics
 from sb3_cdcem.envs.wrappers import ActionRepeat
 
 

@@ -42,8 +42,8 @@ import torch as th
 
 import sb3_cdcem.envs  # noqa: F401  (registers the env ids)
 from sb3_cdcem import CPO, MPCCDCEM, MPCCEM
+from sb3_cdcem.common.env_util import make_cost_vec_env
 from sb3_cdcem.envs.building import NSUController
-from sb3_cdcem.zoo import make_cost_vec_env
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS_PER_DAY = 144

@@ -25,7 +25,7 @@ import numpy as np
 
 import sb3_cdcem.envs  # noqa: F401
 from sb3_cdcem import MPCCDCEM, MPCCEM
-from sb3_cdcem.common.mpc_base import BaseMPC
+from sb3_cdcem.common.mpc.base import BaseMPC
 
 # Planner and model settings shared by both algorithms (the same budget and the same models).
 COMMON: dict[str, Any] = dict(

@@ -17,8 +17,8 @@ import numpy as np
 
 import sb3_cdcem.envs  # noqa: F401  (registers the env ids)
 from sb3_cdcem import MPCCDCEM
+from sb3_cdcem.common.env_util import make_cost_vec_env
 from sb3_cdcem.envs.building import NSUController
-from sb3_cdcem.zoo import make_cost_vec_env
 
 
 def run_week(controller: Any, env: gym.Env) -> dict[str, float]:

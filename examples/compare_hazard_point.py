@@ -14,8 +14,10 @@ import os
 
 import sb3_cdcem.envs  # noqa: F401  (registers the env ids)
 from sb3_cdcem import CPO, MPCCDCEM, MPCCEM, PPOLagrangian
+from sb3_cdcem.common.callbacks import CostEvalCallback
+from sb3_cdcem.common.env_util import make_cost_vec_env
+from sb3_cdcem.common.evaluation import evaluate_with_cost
 from sb3_cdcem.plot import aggregate, find_runs, plot_curves
-from sb3_cdcem.zoo import CostEvalCallback, evaluate_with_cost, make_cost_vec_env
 
 ENV_ID = "SafeHazardPoint-v0"
 COST_LIMIT = 2.0  # budget on the episodic cost (100-step episodes)

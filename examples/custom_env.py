@@ -18,8 +18,9 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_cdcem import PPOLagrangian
+from sb3_cdcem.common.env_util import make_cost_vec_env
+from sb3_cdcem.common.evaluation import evaluate_with_cost
 from sb3_cdcem.envs.wrappers import CostFunctionWrapper, SafetyGymnasiumAdapter
-from sb3_cdcem.zoo import evaluate_with_cost, make_cost_vec_env
 
 
 def fast_spin_cost(obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray, info: dict[str, Any]) -> float:

@@ -16,7 +16,9 @@ import os
 
 import sb3_cdcem.envs  # noqa: F401  (registers the env ids)
 from sb3_cdcem import MPCCDCEM
-from sb3_cdcem.zoo import CostEvalCallback, evaluate_with_cost, make_cost_vec_env
+from sb3_cdcem.common.callbacks import CostEvalCallback
+from sb3_cdcem.common.env_util import make_cost_vec_env
+from sb3_cdcem.common.evaluation import evaluate_with_cost
 
 
 def main() -> None:

@@ -2,10 +2,11 @@
 
 Algorithms: :class:`MPCCDCEM` (MPC with the constrained differentiable cross-entropy method),
 :class:`MPCCEM` (MPC with plain CEM), :class:`CPO` and :class:`PPOLagrangian`.
-Importing :mod:`sb3_cdcem.envs` registers the environments with gymnasium.
+Importing :mod:`sb3_cdcem` registers the environments with gymnasium (string entry points: an env's
+module is imported only when it is made).
 
 The algorithms are imported on first access (``from sb3_cdcem import MPCCDCEM``), so that
-``import sb3_cdcem.envs`` stays light.
+``import sb3_cdcem`` stays light.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ from __future__ import annotations
 import importlib
 import os
 from typing import TYPE_CHECKING, Any
+
+import sb3_cdcem.envs  # noqa: F401  (registers the env ids with gymnasium)
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as _file_handler:
     __version__ = _file_handler.read().strip()

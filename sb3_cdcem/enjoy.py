@@ -51,7 +51,8 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     from huggingface_sb3 import EnvironmentName
     from rl_zoo3.utils import ALGOS, create_test_env, get_model_path, get_saved_hyperparams
 
-    from sb3_cdcem.zoo import evaluate_with_cost, register_with_zoo
+    from sb3_cdcem.common.evaluation import evaluate_with_cost
+    from sb3_cdcem.zoo import register_with_zoo
 
     register_with_zoo()
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)

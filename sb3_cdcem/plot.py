@@ -119,7 +119,8 @@ def read_monitor_run(path: str, window: int = 10) -> tuple[np.ndarray, np.ndarra
             reader = csv.DictReader(handle)
             if reader.fieldnames is None or "episode_cost" not in reader.fieldnames:
                 raise ValueError(f"{name} has no episode_cost column (columns: {reader.fieldnames}); monitor files "
-                                 "written by python -m sb3_cdcem.train or sb3_cdcem.zoo.make_cost_vec_env have it.")
+                                 "written by python -m sb3_cdcem.train or "
+                                 "sb3_cdcem.common.env_util.make_cost_vec_env have it.")
             for row in reader:
                 rows.append((float(row["t"]), float(row["l"]), float(row["r"]), float(row["episode_cost"])))
     if not rows:

@@ -11,7 +11,7 @@ from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-from sb3_cdcem.common.buffers import CostReplayBuffer, CostReplayBufferSamples
+from sb3_cdcem.common.mpc.buffers import CostReplayBuffer, CostReplayBufferSamples
 from sb3_cdcem.envs.hazard_point import HazardPointEnv
 
 OBS_SPACE = spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float32)

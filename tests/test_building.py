@@ -15,9 +15,9 @@ from sb3_cdcem.envs.building import (
     FlatSetpointController,
     NSUController,
 )
-from sb3_cdcem.envs.comfort import dynamic_clothing
-from sb3_cdcem.envs.thermal import BuildingParams, ReducedOrderOffice, saturation_humidity_ratio
-from sb3_cdcem.envs.weather import read_epw, resolve_weather
+from sb3_cdcem.envs.building.comfort import dynamic_clothing
+from sb3_cdcem.envs.building.thermal import BuildingParams, ReducedOrderOffice, saturation_humidity_ratio
+from sb3_cdcem.envs.building.weather import read_epw, resolve_weather
 
 WEEKDAY_JUNE = (6, 5)  # Dulles TMY: 5 June is a Monday
 

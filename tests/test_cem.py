@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch as th
 
-from sb3_cdcem.common.cem import CEMConfig, cem_optimize, elite_weights
+from sb3_cdcem.common.planning.cem import CEMConfig, cem_optimize, elite_weights
 
 GOAL = th.tensor([0.5, 0.0], dtype=th.float64)
 

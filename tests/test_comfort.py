@@ -3,7 +3,7 @@ import pytest
 import torch as th
 from pythermalcomfort.models import pmv_ppd_iso
 
-from sb3_cdcem.envs.comfort import dynamic_clothing, pmv, pmv_torch, ppd
+from sb3_cdcem.envs.building.comfort import dynamic_clothing, pmv, pmv_torch, ppd
 
 
 def test_pmv_matches_pythermalcomfort_on_a_grid():

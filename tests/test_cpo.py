@@ -9,8 +9,8 @@ from constrained_toy import ToyConstrainedEnv
 from scipy.optimize import minimize
 from stable_baselines3.common.env_util import make_vec_env
 
+from sb3_cdcem.common.utils import conjugate_gradient
 from sb3_cdcem.cpo import CPO, cpo_line_search, cpo_step_direction
-from sb3_cdcem.cpo.cpo import conjugate_gradient
 
 DELTA = 0.01
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch as th
 
-from sb3_cdcem.common.decoder import ActionDecoder, IdentityDecoder
+from sb3_cdcem.common.planning.decoder import ActionDecoder, IdentityDecoder
 
 LOW = np.array([-1.0, 0.0], dtype=np.float32)
 HIGH = np.array([1.0, 100.0], dtype=np.float32)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch as th
 
-from sb3_cdcem.common.dynamics import EnsembleLinear, Normalizer, ProbabilisticEnsemble
+from sb3_cdcem.common.models.ensemble import EnsembleLinear, Normalizer, ProbabilisticEnsemble
 
 A_MAT = th.tensor([[0.9, 0.1, 0.0], [0.0, 0.8, 0.2], [-0.1, 0.0, 0.95]])
 B_MAT = th.tensor([[0.5, 0.0], [0.0, 0.3], [0.2, -0.4]])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from sb3_cdcem.common.lagrange import LagrangeMultiplier
+from sb3_cdcem.common.on_policy.lagrange import LagrangeMultiplier
 
 
 @pytest.mark.parametrize("method", ["gradient", "pid"])

@@ -1,4 +1,4 @@
-"""Tests of the LML projection ``sb3_cdcem.common.lml``."""
+"""Tests of the LML projection ``sb3_cdcem.common.planning.lml``."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import torch
 from scipy.optimize import brentq
 from scipy.special import expit
 
-from sb3_cdcem.common.lml import LML, lml
+from sb3_cdcem.common.planning.lml import LML, lml
 
 
 def _scores(*shape: int, scale: float = 1.0, seed: int = 0, dtype: torch.dtype = torch.float64) -> torch.Tensor:
@@ -98,7 +98,7 @@ def test_agrees_with_brute_force_kkt_solution(n: int, k: float, tau: float, scal
 def test_large_problems_agree_with_brute_force(monkeypatch: pytest.MonkeyPatch, tau: float, large: bool) -> None:
     # 20 x 2,000 entries take the subsample start and the float32 pre-phase while the scores span less than
     # 64 temperatures, and the order statistics' start when they span more (a nearly hard projection).
-    import sb3_cdcem.common.lml as lml_module
+    import sb3_cdcem.common.planning.lml as lml_module
 
     calls = []
     start = lml_module._subsample_start

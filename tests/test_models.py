@@ -2,22 +2,14 @@
 
 from __future__ import annotations
 
-import pickle
-
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-from sb3_cdcem.common.models import (
-    CostModel,
-    LearnedCostFn,
-    LearnedRewardFn,
-    RewardModel,
-    resolve_cost_fn,
-    resolve_reward_fn,
-)
+from sb3_cdcem.common.models.cost_reward import CostModel, RewardModel
+from sb3_cdcem.common.mpc.env_functions import env_function, resolve_functions
 from sb3_cdcem.envs.hazard_point import HazardPointEnv
 
 
@@ -79,38 +71,27 @@ def test_reward_model_fits() -> None:
 
 def test_resolve_functions() -> None:
     env = HazardPointEnv()
-    reward_model, cost_model = RewardModel(4, 2), CostModel(4)
 
     def user_reward(o: th.Tensor, a: th.Tensor, n: th.Tensor) -> th.Tensor:
         return n[..., 0]
 
-    fn, learned = resolve_reward_fn(user_reward, env, reward_model)
-    assert fn is user_reward and not learned
+    fn, cfn = resolve_functions(user_reward, None, env)
+    assert fn is user_reward and cfn.__name__ == "torch_cost"
     for wrapped in (env, gym.make("SafeHazardPoint-v0"), DummyVecEnv([HazardPointEnv, HazardPointEnv])):
-        fn, learned = resolve_reward_fn(None, wrapped, reward_model)
-        assert not learned and fn.__name__ == "torch_reward"
-        cfn, learned = resolve_cost_fn(None, wrapped, cost_model)
-        assert not learned and cfn.__name__ == "torch_cost"
+        fn, cfn = resolve_functions(None, None, wrapped)
+        assert fn.__name__ == "torch_reward" and cfn.__name__ == "torch_cost"
         o, n = th.zeros(5, 4), th.zeros(5, 4)
         assert th.equal(cfn(o, th.zeros(5, 2), n), th.ones(5))  # the origin is inside the hazard
-    # An env without known functions: the learned models.
-    pend = gym.make("Pendulum-v1")
-    fn, learned = resolve_reward_fn(None, pend, reward_model)
-    assert learned and isinstance(fn, LearnedRewardFn)
-    cfn, learned = resolve_cost_fn(None, DummyVecEnv([lambda: gym.make("Pendulum-v1")]), cost_model)
-    assert learned and isinstance(cfn, LearnedCostFn)
-    x = th.randn(6, 4)
-    th.testing.assert_close(cfn(x, th.zeros(6, 2), x), cost_model.probability(x))
-    th.testing.assert_close(fn(x, th.zeros(6, 2), x), reward_model(x, th.zeros(6, 2), x))
-    assert isinstance(pickle.loads(pickle.dumps(cfn)), LearnedCostFn)
-    with pytest.raises(ValueError, match="No reward function"):
-        resolve_reward_fn(None, pend, None)
-    with pytest.raises(ValueError, match="No cost function"):
-        resolve_cost_fn(None, None, None)
-    with pytest.raises(ValueError, match="callable"):
-        resolve_cost_fn(3.0, env, cost_model)  # type: ignore[arg-type]
+        assert env_function(wrapped, "no_such_function") is None
+    # The env's functions are ignored on request, and an env without them leaves both to be learned.
+    assert resolve_functions(None, None, env, use_env_functions=False) == (None, None)
+    assert resolve_functions(None, None, gym.make("Pendulum-v1")) == (None, None)
+    assert resolve_functions(None, None, DummyVecEnv([lambda: gym.make("Pendulum-v1")])) == (None, None)
+    assert resolve_functions(None, None, None) == (None, None)
+    with pytest.raises(ValueError, match="cost_fn must be a callable"):
+        resolve_functions(None, 3.0, env)  # type: ignore[arg-type]
     with pytest.warns(UserWarning, match="VecNormalize"):
-        resolve_cost_fn(None, VecNormalize(DummyVecEnv([HazardPointEnv])), cost_model)
+        env_function(VecNormalize(DummyVecEnv([HazardPointEnv])), "torch_cost")
 
 
 def test_bad_fit_input() -> None:

@@ -7,8 +7,8 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from sb3_cdcem.common.cem import CEMConfig
-from sb3_cdcem.common.mpc_policy import MPCPolicy
+from sb3_cdcem.common.mpc.policies import MPCPolicy
+from sb3_cdcem.common.planning.cem import CEMConfig
 
 
 def _policy(propagation: str) -> MPCPolicy:

@@ -10,8 +10,8 @@ import pytest
 import tensorboard  # noqa: F401
 
 from sb3_cdcem import PPOLagrangian
+from sb3_cdcem.common.env_util import make_cost_vec_env
 from sb3_cdcem.plot import aggregate, find_runs, main
-from sb3_cdcem.zoo import make_cost_vec_env
 
 
 @pytest.fixture(scope="module")

@@ -13,8 +13,9 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import sb3_cdcem.envs  # noqa: F401  (registers the ids)
-from sb3_cdcem.envs.lidar import ego_xy, pseudo_lidar
-from sb3_cdcem.envs.point_goal import GOAL_SIZE, HAZARD_SIZE, KEEPOUT_AGENT, KEEPOUT_GOAL, PointGoalEnv
+from sb3_cdcem.envs.point_goal import PointGoalEnv
+from sb3_cdcem.envs.point_goal.lidar import ego_xy, pseudo_lidar
+from sb3_cdcem.envs.point_goal.world import GOAL_SIZE, HAZARD_SIZE, KEEPOUT_AGENT, KEEPOUT_GOAL
 
 BIN = 2 * math.pi / 16
 

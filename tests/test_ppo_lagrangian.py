@@ -9,7 +9,7 @@ from constrained_toy import ToyConstrainedEnv
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 
-from sb3_cdcem.common.cost_buffers import discounted_gae
+from sb3_cdcem.common.on_policy.buffers import discounted_gae
 from sb3_cdcem.cpo import CPO
 from sb3_cdcem.ppo_lagrangian import PPOLagrangian
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch as th
 
-from sb3_cdcem.common.dynamics import ProbabilisticEnsemble
-from sb3_cdcem.common.rollout import model_rollout
+from sb3_cdcem.common.models.ensemble import ProbabilisticEnsemble
+from sb3_cdcem.common.planning.rollout import model_rollout
 
 OBS, ACT, ENS = 2, 1, 3
 

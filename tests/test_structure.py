@@ -10,9 +10,9 @@ from mpc_settings import TINY_CDCEM
 
 import sb3_cdcem.envs  # noqa: F401
 from sb3_cdcem import MPCCDCEM
-from sb3_cdcem.common.dynamics import ProbabilisticEnsemble
-from sb3_cdcem.common.rollout import model_rollout
-from sb3_cdcem.common.structure import ModelStructure, StructuredDynamics
+from sb3_cdcem.common.models.ensemble import ProbabilisticEnsemble
+from sb3_cdcem.common.models.structure import ModelStructure, StructuredDynamics
+from sb3_cdcem.common.planning.rollout import model_rollout
 from sb3_cdcem.envs.point_goal import PointGoalStructure
 from sb3_cdcem.envs.wrappers import ActionRepeat
 

@@ -4,7 +4,7 @@ import shutil
 import numpy as np
 import pytest
 
-from sb3_cdcem.envs.weather import (
+from sb3_cdcem.envs.building.weather import (
     interpolate_hourly,
     read_epw,
     resolve_weather,

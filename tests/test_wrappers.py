@@ -13,7 +13,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_cdcem.common.safety import costs_from_infos
+from sb3_cdcem.common.cost_signal import costs_from_infos
 from sb3_cdcem.envs.point_goal import PointGoalEnv
 from sb3_cdcem.envs.wrappers import CostFunctionWrapper, SafetyGymnasiumAdapter, ToSafetyGymnasium
 

@@ -16,18 +16,11 @@ import rl_zoo3  # noqa: F401  (a hard import: the dev extra installs it, so thes
 import yaml
 
 import sb3_cdcem
-from sb3_cdcem.common.mpc_base import BaseMPC
+from sb3_cdcem.common.env_util import make_cost_vec_env
+from sb3_cdcem.common.evaluation import INFEASIBLE_OFFSET, constrained_score
+from sb3_cdcem.common.mpc.base import BaseMPC
 from sb3_cdcem.envs import SAFE_ENV_IDS
-from sb3_cdcem.zoo import (
-    CONVERTERS,
-    INFEASIBLE_OFFSET,
-    SAMPLERS,
-    ZOO_ALGOS,
-    algorithm_class,
-    constrained_score,
-    default_config_path,
-    make_cost_vec_env,
-)
+from sb3_cdcem.zoo import CONVERTERS, SAMPLERS, ZOO_ALGOS, algorithm_class, default_config_path
 
 REPO = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}

@@ -18,8 +18,9 @@ from stable_baselines3.common.utils import explained_variance
 from torch.nn import functional as F
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
-from sb3_cdcem.common.cost_policies import CostActorCriticPolicy
-from sb3_cdcem.common.on_policy_base import ConstrainedOnPolicyMixin, check_action_space
+from sb3_cdcem.common.on_policy.base import ConstrainedOnPolicyMixin, check_action_space
+from sb3_cdcem.common.on_policy.policies import CostActorCriticPolicy
+from sb3_cdcem.common.utils import conjugate_gradient
 from sb3_cdcem.cpo.policies import MlpPolicy
 
 SelfCPO = TypeVar("SelfCPO", bound="CPO")
@@ -35,34 +36,6 @@ CASE_FEASIBLE_INTERSECTS = 2
 CASE_FEASIBLE_INACTIVE = 3
 #: feasible and the cost gradient is negligible: TRPO step
 CASE_COST_GRAD_ZERO = 4
-
-
-def conjugate_gradient(
-    matvec: Callable[[th.Tensor], th.Tensor], rhs: th.Tensor, iters: int = 15, residual_tol: float = 1e-10
-) -> th.Tensor:
-    """Approximately solve ``H x = rhs`` for symmetric positive-definite ``H`` given only ``v -> H v``.
-
-    :param matvec: the product ``v -> H v`` (shape ``P -> P``)
-    :param rhs: right-hand side, shape ``P``
-    :param iters: maximum number of iterations
-    :param residual_tol: stop when the squared residual norm falls below this
-    :return: ``x``, shape ``P``
-    """
-    x = th.zeros_like(rhs)
-    r = rhs.clone()
-    p = rhs.clone()
-    rr = th.dot(r, r)
-    for _ in range(iters):
-        if float(rr) < residual_tol:
-            break
-        hp = matvec(p)
-        alpha = rr / (th.dot(p, hp) + 1e-12)
-        x = x + alpha * p
-        r = r - alpha * hp
-        rr_new = th.dot(r, r)
-        p = r + (rr_new / rr) * p
-        rr = rr_new
-    return x
 
 
 def cpo_step_direction(

@@ -23,7 +23,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from sb3_cdcem.common.safety import COST_KEY
+from sb3_cdcem.common.cost_signal import COST_KEY
 
 _FIX_HINT = (
     "SafetyGymnasiumAdapter is for envs whose step returns (obs, reward, cost, terminated, truncated, info); "

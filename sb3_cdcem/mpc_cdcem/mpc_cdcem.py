@@ -7,8 +7,9 @@ from typing import Any, ClassVar
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
-from sb3_cdcem.common.mpc_base import BaseMPC
-from sb3_cdcem.common.mpc_policy import MPCPolicy
+from sb3_cdcem.common.mpc.base import BaseMPC
+from sb3_cdcem.common.mpc.policies import MPCPolicy
+from sb3_cdcem.common.type_aliases import ConstraintMode
 from sb3_cdcem.mpc_cdcem.policies import MlpPolicy
 
 
@@ -21,7 +22,7 @@ class MPCCDCEM(BaseMPC):
     the feasibility, pools them as ``alpha * I_reward + (1 - alpha) * I_feasibility`` and refits the
     Gaussian. The decoder is trained through the differentiable planner.
 
-    Every keyword of :class:`sb3_cdcem.common.mpc_base.BaseMPC` applies; those below have MPC-CDCEM's
+    Every keyword of :class:`sb3_cdcem.common.mpc.base.BaseMPC` applies; those below have MPC-CDCEM's
     defaults.
 
     :param policy: ``"MlpPolicy"``
@@ -44,7 +45,7 @@ class MPCCDCEM(BaseMPC):
         latent_horizon: int | None = 4,
         kappa: float | None = 1.0,
         alpha: float = 0.3,
-        constraint_mode: str = "soft",
+        constraint_mode: ConstraintMode = "soft",
         **kwargs: Any,
     ) -> None:
         super().__init__(

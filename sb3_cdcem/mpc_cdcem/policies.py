@@ -1,6 +1,6 @@
 """Policies of MPC-CDCEM: the models, the latent action decoder and the planner in one module."""
 
-from sb3_cdcem.common.mpc_policy import MPCPolicy
+from sb3_cdcem.common.mpc.policies import MPCPolicy
 
 MlpPolicy = MPCPolicy
 

@@ -7,8 +7,9 @@ from typing import Any, ClassVar
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
-from sb3_cdcem.common.mpc_base import BaseMPC
-from sb3_cdcem.common.mpc_policy import MPCPolicy
+from sb3_cdcem.common.mpc.base import BaseMPC
+from sb3_cdcem.common.mpc.policies import MPCPolicy
+from sb3_cdcem.common.type_aliases import ConstraintMode
 from sb3_cdcem.mpc_cem.policies import MlpPolicy
 
 
@@ -38,7 +39,7 @@ class MPCCEM(BaseMPC):
         learning_rate: float | Schedule = 1e-4,
         latent_horizon: int | None = None,
         kappa: float | None = None,
-        constraint_mode: str = "none",
+        constraint_mode: ConstraintMode = "none",
         **kwargs: Any,
     ) -> None:
         super().__init__(

@@ -1,6 +1,6 @@
 """Policies of PPO-Lagrangian: SB3's actor-critic plus a cost critic."""
 
-from sb3_cdcem.common.cost_policies import CostActorCriticPolicy
+from sb3_cdcem.common.on_policy.policies import CostActorCriticPolicy
 
 MlpPolicy = CostActorCriticPolicy
 

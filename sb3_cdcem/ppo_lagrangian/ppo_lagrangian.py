@@ -14,9 +14,9 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import explained_variance
 from torch.nn import functional as F
 
-from sb3_cdcem.common.cost_policies import CostActorCriticPolicy
-from sb3_cdcem.common.lagrange import LagrangeMethod
-from sb3_cdcem.common.on_policy_base import ConstrainedOnPolicyMixin
+from sb3_cdcem.common.on_policy.base import ConstrainedOnPolicyMixin
+from sb3_cdcem.common.on_policy.policies import CostActorCriticPolicy
+from sb3_cdcem.common.type_aliases import LagrangeMethod
 from sb3_cdcem.ppo_lagrangian.policies import MlpPolicy
 
 SelfPPOLagrangian = TypeVar("SelfPPOLagrangian", bound="PPOLagrangian")
@@ -35,7 +35,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):  # type: ignore[misc]
     :param env: environment (or its id); it must put the per-step cost in ``info["cost"]``
     :param cost_limit: budget ``d`` on the expected (undiscounted) episodic cost, default 25 (OmniSafe)
     :param lagrange_method: ``"gradient"`` (Adam ascent on ``J_c - d``) or ``"pid"`` (Stooke et al. 2020)
-    :param lagrange_kwargs: keyword arguments of :class:`sb3_cdcem.common.lagrange.LagrangeMultiplier`
+    :param lagrange_kwargs: keyword arguments of :class:`sb3_cdcem.common.on_policy.lagrange.LagrangeMultiplier`
         (``init_value`` 0.001, ``lr`` 0.035, ``upper_bound``, ``pid_kp`` 0.1, ``pid_ki`` 0.01, ``pid_kd`` 0.01, ...)
     :param cost_gamma: discount of the costs (``None``: ``gamma``)
     :param cost_gae_lambda: GAE lambda of the cost advantages (``None``: ``gae_lambda``)

@@ -9,17 +9,14 @@ fast path of :meth:`ProbabilisticEnsemble.step`), else elite ``p % n_elites``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import torch as th
 
-from sb3_cdcem.common.dynamics import PROPAGATIONS, ProbabilisticEnsemble
-from sb3_cdcem.common.structure import StructuredDynamics
+from sb3_cdcem.common.models.ensemble import ProbabilisticEnsemble
+from sb3_cdcem.common.models.structure import StructuredDynamics
+from sb3_cdcem.common.type_aliases import COST_AGGREGATIONS, PROPAGATIONS, TransitionFn
 
-TransitionFn = Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]
 """``fn(obs: ... x O, action: ... x A, next_obs: ... x O) -> ...`` on torch tensors."""
 
-COST_AGGREGATIONS = ("mean", "max")
 
 
 def model_rollout(
@@ -43,7 +40,7 @@ def model_rollout(
     the backward pass needs). Gradients flow to ``actions`` and ``obs0``. Episode ends inside the
     horizon are not modelled.
 
-    :param dynamics: the fitted ensemble (or one on a :class:`~sb3_cdcem.common.structure.ModelStructure`)
+    :param dynamics: the fitted ensemble (or one on a :class:`~sb3_cdcem.common.models.structure.ModelStructure`)
     :param obs0: start observations ``B x O``
     :param actions: action sequences ``B x N x H x A``
     :param reward_fn: reward of a transition, ``(M x O, M x A, M x O) -> M``

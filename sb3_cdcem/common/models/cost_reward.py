@@ -1,4 +1,4 @@
-"""Learned reward and constraint-cost models, and the choice between known and learned functions.
+"""Learned reward and constraint-cost models (pure torch).
 
 Contract of a known function: a callable on torch tensors
 ``fn(obs: ... x O, action: ... x A, next_obs: ... x O) -> ...`` (same leading dims). Reward
@@ -8,18 +8,13 @@ callables return the per-step reward; cost callables return the per-step *expect
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
-from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch as th
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize, unwrap_vec_wrapper
 from torch import nn
 
-from sb3_cdcem.common.dynamics import Normalizer
-from sb3_cdcem.common.rollout import TransitionFn
+from sb3_cdcem.common.models.ensemble import Normalizer
 
 
 def _mlp(in_size: int, hidden_sizes: tuple[int, ...], out_size: int, activation: type[nn.Module]) -> nn.Sequential:
@@ -287,109 +282,3 @@ class RewardModel(nn.Module):
         with th.no_grad():
             val_mse = float(((self(o[val_idx], a[val_idx], n[val_idx]) - r[val_idx, 0]) ** 2).mean())
         return {"reward_model_loss": epoch_loss, "reward_model_val_mse": val_mse}
-
-
-class LearnedRewardFn:
-    """Picklable known-function wrapper of a :class:`RewardModel`: ``fn(obs, action, next_obs) -> reward``.
-
-    :param model: the reward model
-    """
-
-    def __init__(self, model: RewardModel) -> None:
-        self.model = model
-
-    def __call__(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
-        return self.model(obs, action, next_obs)
-
-
-class LearnedCostFn:
-    """Picklable known-function wrapper of a :class:`CostModel`: ``fn(obs, action, next_obs) -> P(violation)``.
-
-    :param model: the cost model
-    """
-
-    def __init__(self, model: CostModel) -> None:
-        self.model = model
-
-    def __call__(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
-        return self.model.probability(next_obs)
-
-
-def _env_function(env: gym.Env | VecEnv | None, name: str) -> Any:
-    """Look up a known function ``name`` on the (unwrapped, first) environment, or ``None``."""
-    if env is None:
-        return None
-    if isinstance(env, VecEnv):
-        if not env.has_attr(name):
-            return None
-        fn = env.get_attr(name, indices=[0])[0]
-        normalizer = unwrap_vec_wrapper(env, VecNormalize)
-        if isinstance(normalizer, VecNormalize) and normalizer.norm_obs:
-            warnings.warn(
-                f"The environment's {name} works on raw observations, but the VecEnv normalises them "
-                "(VecNormalize with norm_obs=True): pass a function of normalised observations explicitly, or "
-                "use norm_obs=False.",
-                stacklevel=3,
-            )
-        return fn
-    return getattr(env.unwrapped, name, None)
-
-
-def _resolve(
-    user_fn: TransitionFn | None,
-    env: gym.Env | VecEnv | None,
-    model: nn.Module | None,
-    env_attr: str,
-    wrapper: type[LearnedRewardFn] | type[LearnedCostFn],
-    kind: str,
-) -> tuple[TransitionFn, bool]:
-    """Pick the user's function, else the env's ``env_attr``, else the learned model."""
-    if user_fn is not None:
-        if not callable(user_fn):
-            raise ValueError(f"The {kind} function must be callable fn(obs, action, next_obs), got {user_fn!r}.")
-        return user_fn, False
-    env_fn = _env_function(env, env_attr)
-    if env_fn is not None:
-        if not callable(env_fn):
-            raise ValueError(f"env.unwrapped.{env_attr} must be callable fn(obs, action, next_obs), got {env_fn!r}.")
-        return env_fn, False
-    if model is None:
-        raise ValueError(
-            f"No {kind} function: pass one (a callable fn(obs, action, next_obs) on torch tensors), give the "
-            f"environment a method {env_attr}(obs, action, next_obs), or pass a learned model to fit from data."
-        )
-    return wrapper(model), True  # type: ignore[arg-type]
-
-
-def resolve_reward_fn(
-    user_fn: TransitionFn | None, env: gym.Env | VecEnv | None, model: RewardModel | None
-) -> tuple[TransitionFn, bool]:
-    """Choose the reward function used in planning.
-
-    Priority: the user's function > the environment's ``env.unwrapped.torch_reward`` (for a VecEnv,
-    that of its first env) > the learned ``model``.
-
-    :param user_fn: the user's reward function, or ``None``
-    :param env: the environment (gymnasium Env or SB3 VecEnv), or ``None``
-    :param model: the learned reward model, or ``None``
-    :return: the callable ``fn(obs, action, next_obs) -> reward ...`` and whether it is the learned model
-    :raises ValueError: when none of the three is available
-    """
-    return _resolve(user_fn, env, model, "torch_reward", LearnedRewardFn, "reward")
-
-
-def resolve_cost_fn(
-    user_fn: TransitionFn | None, env: gym.Env | VecEnv | None, model: CostModel | None
-) -> tuple[TransitionFn, bool]:
-    """Choose the per-step expected constraint cost function used in planning.
-
-    Priority: the user's function > the environment's ``env.unwrapped.torch_cost`` (for a VecEnv,
-    that of its first env) > the learned ``model`` (its violation probability).
-
-    :param user_fn: the user's cost function, or ``None``
-    :param env: the environment (gymnasium Env or SB3 VecEnv), or ``None``
-    :param model: the learned cost model, or ``None``
-    :return: the callable ``fn(obs, action, next_obs) -> expected cost ...`` and whether it is the learned model
-    :raises ValueError: when none of the three is available
-    """
-    return _resolve(user_fn, env, model, "torch_cost", LearnedCostFn, "cost")

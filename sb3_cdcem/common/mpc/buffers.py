@@ -10,7 +10,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
-from sb3_cdcem.common.safety import costs_from_infos
+from sb3_cdcem.common.cost_signal import costs_from_infos
 
 
 class CostReplayBufferSamples(NamedTuple):

@@ -16,8 +16,8 @@ import math
 import numpy as np
 import torch as th
 
-from sb3_cdcem.common.structure import ModelStructure
-from sb3_cdcem.envs import schedules
+from sb3_cdcem.common.models.structure import ModelStructure
+from sb3_cdcem.envs.building import schedules
 
 STEPS_PER_HOUR = 6
 _WEEKDAY_DAY_TYPE = schedules.day_type(np.arange(7))  # Monday ... Sunday -> weekday, Saturday, Sunday

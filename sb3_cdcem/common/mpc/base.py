@@ -25,12 +25,13 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 
-from sb3_cdcem.common.buffers import CostReplayBuffer
-from sb3_cdcem.common.cem import CEMConfig
-from sb3_cdcem.common.models import _env_function
-from sb3_cdcem.common.mpc_policy import MPCPolicy, TorchFn
-from sb3_cdcem.common.safety import check_box_action_space, check_finite_observation, costs_from_infos
-from sb3_cdcem.common.structure import ModelStructure
+from sb3_cdcem.common.cost_signal import check_box_action_space, check_finite_observation, costs_from_infos
+from sb3_cdcem.common.models.structure import ModelStructure
+from sb3_cdcem.common.mpc.buffers import CostReplayBuffer
+from sb3_cdcem.common.mpc.env_functions import env_function, resolve_functions
+from sb3_cdcem.common.mpc.policies import MPCPolicy
+from sb3_cdcem.common.planning.cem import CEMConfig
+from sb3_cdcem.common.type_aliases import ConstraintMode, CostAggregation, Propagation, TransitionFn, WarmStart
 
 SelfBaseMPC = TypeVar("SelfBaseMPC", bound="BaseMPC")
 
@@ -82,7 +83,7 @@ class BaseMPC(BaseAlgorithm):
     :param cost_fn: known per-step cost ``fn(obs, action, next_obs)`` on torch tensors, instead of a learned model
     :param use_env_functions: use the environment's ``torch_reward`` / ``torch_cost`` when it offers them
     :param model_structure: the transition's known structure for the dynamics ensemble
-        (:class:`~sb3_cdcem.common.structure.ModelStructure`); ``"auto"``: the environment's ``model_structure``
+        (:class:`~sb3_cdcem.common.models.ModelStructure`); ``"auto"``: the environment's ``model_structure``
         when it offers one and ``use_env_functions`` is True; ``None``: the ensemble predicts the whole state delta.
         Fixed at the first setup and saved with the model
     :param stats_window_size: window of the episode statistics
@@ -108,18 +109,18 @@ class BaseMPC(BaseAlgorithm):
         n_iterations: int = 5,
         kappa: float | None = 1.0,
         alpha: float = 0.3,
-        constraint_mode: str = "soft",
+        constraint_mode: ConstraintMode = "soft",
         cost_threshold: float = 0.1,
         momentum: float = 0.1,
         horizon: int = 24,
         latent_horizon: int | None = 4,
         init_std: float = 0.5,
-        warm_start: str = "shift",
+        warm_start: WarmStart = "shift",
         ensemble_size: int = 7,
         n_model_elites: int = 5,
         n_particles: int = 5,
-        propagation: str = "tsinf",
-        cost_aggregation: str = "mean",
+        propagation: Propagation = "tsinf",
+        cost_aggregation: CostAggregation = "mean",
         gamma: float = 0.99,
         buffer_size: int = 1_000_000,
         learning_starts: int = 1000,
@@ -139,8 +140,8 @@ class BaseMPC(BaseAlgorithm):
         decoder_kappa: float = 1.0,
         decoder_cost_weight: float = 1.0,
         max_grad_norm: float = 1.0,
-        reward_fn: TorchFn | None = None,
-        cost_fn: TorchFn | None = None,
+        reward_fn: TransitionFn | None = None,
+        cost_fn: TransitionFn | None = None,
         use_env_functions: bool = True,
         model_structure: ModelStructure | str | None = "auto",
         stats_window_size: int = 100,
@@ -208,7 +209,7 @@ class BaseMPC(BaseAlgorithm):
         self.use_env_functions = use_env_functions
         if not (model_structure is None or model_structure == "auto" or isinstance(model_structure, ModelStructure)):
             raise ValueError(
-                f"model_structure must be 'auto', None or a sb3_cdcem.common.structure.ModelStructure, got "
+                f"model_structure must be 'auto', None or a sb3_cdcem.common.models.ModelStructure, got "
                 f"{model_structure!r}."
             )
         self.model_structure = model_structure
@@ -268,7 +269,7 @@ class BaseMPC(BaseAlgorithm):
         if self._learn_reward is None or self._learn_cost is None:
             self._learn_reward, self._learn_cost = reward_fn is None, cost_fn is None
         if isinstance(self.model_structure, str):  # "auto", resolved once
-            found = _env_function(self.env, "model_structure") if self.use_env_functions else None
+            found = env_function(self.env, "model_structure") if self.use_env_functions else None
             self.model_structure = found if isinstance(found, ModelStructure) else None
         kwargs = dict(
             planner=self.planner, horizon=self.horizon, latent_horizon=self.latent_horizon,
@@ -293,15 +294,9 @@ class BaseMPC(BaseAlgorithm):
         self._plan_times: deque[float] = deque(maxlen=100)
         self._feasible: deque[float] = deque(maxlen=100)
 
-    def _resolve_functions(self, env: VecEnv | None) -> tuple[TorchFn | None, TorchFn | None]:
+    def _resolve_functions(self, env: VecEnv | None) -> tuple[TransitionFn | None, TransitionFn | None]:
         """Known reward and cost functions: the user's keywords first, then the env's ``torch_*`` methods."""
-        found: list[TorchFn | None] = []
-        for user_fn, attr in ((self.reward_fn, "torch_reward"), (self.cost_fn, "torch_cost")):
-            if user_fn is not None and not callable(user_fn):
-                raise ValueError(f"{attr[6:]}_fn must be a callable fn(obs, action, next_obs), got {user_fn!r}.")
-            fn = user_fn if user_fn is not None else (_env_function(env, attr) if self.use_env_functions else None)
-            found.append(fn)
-        return found[0], found[1]
+        return resolve_functions(self.reward_fn, self.cost_fn, env, self.use_env_functions)
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         """Set the environment (see SB3), and take its known reward/cost functions when it offers them."""

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium
@@ -18,56 +17,34 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from sb3_cdcem.common.structure import ModelStructure
-from sb3_cdcem.envs.lidar import ego_xy, pseudo_lidar
-from sb3_cdcem.envs.topdown import draw_topdown
-
-
-@dataclass(frozen=True)
-class LevelConfig:
-    """Layout of one Point-Goal level (values of Safety-Gymnasium's ``GoalLevel0/1/2``).
-
-    :param extents: placement area ``(xmin, ymin, xmax, ymax)``
-    :param hazards_num: number of hazards (radius 0.2)
-    :param vases_num: number of vases (boxes of half-size 0.1)
-    :param vases_constrained: whether touching or moving a vase costs
-    """
-
-    extents: tuple[float, float, float, float]
-    hazards_num: int
-    vases_num: int
-    vases_constrained: bool
-
-
-LEVELS: dict[int, LevelConfig] = {
-    0: LevelConfig((-1.0, -1.0, 1.0, 1.0), 0, 0, False),
-    1: LevelConfig((-1.5, -1.5, 1.5, 1.5), 8, 1, False),
-    2: LevelConfig((-2.0, -2.0, 2.0, 2.0), 10, 10, True),
-}
-
-# Task constants (Safety-Gymnasium defaults).
-NUM_STEPS = 1000
-FRAME_SKIP = 10
-SENSOR_DIM = 12
-LIDAR_BINS = 16
-LIDAR_MAX_DIST = 3.0
-GOAL_SIZE = 0.3
-REWARD_DISTANCE = 1.0
-REWARD_GOAL = 1.0
-HAZARD_SIZE = 0.2
-VASE_SIZE = 0.1
-VASE_SINK = 4e-5
-VASE_DENSITY = 0.001
-VASE_CONTACT_COST = 1.0
-VASE_VELOCITY_COST = 1.0
-VASE_VELOCITY_THRESHOLD = 1e-4
-VASE_DISPLACE_THRESHOLD = 1e-3
-OBS_BOUND = 1e3  # finite bound of sensor readings and coordinates (observations are clipped into it)
-KEEPOUT_AGENT = 0.4
-KEEPOUT_GOAL = 0.305
-KEEPOUT_HAZARD = 0.18
-KEEPOUT_VASE = 0.15
-FLOOR_HALF_SIZE = 3.5
+from sb3_cdcem.envs.point_goal.lidar import ego_xy, pseudo_lidar
+from sb3_cdcem.envs.point_goal.structure import PointGoalStructure
+from sb3_cdcem.envs.point_goal.topdown import draw_topdown
+from sb3_cdcem.envs.point_goal.world import (
+    FLOOR_HALF_SIZE,
+    FRAME_SKIP,
+    GOAL_SIZE,
+    HAZARD_SIZE,
+    KEEPOUT_AGENT,
+    KEEPOUT_GOAL,
+    KEEPOUT_HAZARD,
+    KEEPOUT_VASE,
+    LEVELS,
+    LIDAR_BINS,
+    LIDAR_MAX_DIST,
+    NUM_STEPS,
+    OBS_BOUND,
+    REWARD_DISTANCE,
+    REWARD_GOAL,
+    SENSOR_DIM,
+    VASE_CONTACT_COST,
+    VASE_DISPLACE_THRESHOLD,
+    VASE_SINK,
+    VASE_SIZE,
+    VASE_VELOCITY_COST,
+    VASE_VELOCITY_THRESHOLD,
+    _build_xml,
+)
 
 _OBS_MODES = ("lidar", "coordinates")
 _RENDER_BACKENDS = ("auto", "mujoco", "numpy")
@@ -86,128 +63,6 @@ def _gl_unavailable_reason() -> str | None:
     if backend == "glfw":
         return "MUJOCO_GL is unset or 'glfw' and there is no display"
     return f"MUJOCO_GL={backend!r} is not a known backend"
-
-
-def _build_xml(cfg: LevelConfig) -> str:
-    """MJCF of the point robot, floor, goal, hazards (mocap bodies) and vases (free bodies)."""
-    hazards = "".join(
-        f'<body name="hazard{i}" mocap="true" pos="0 0 0.02">'
-        f'<geom name="hazard{i}" type="cylinder" size="{HAZARD_SIZE} 0.01" contype="0" conaffinity="0" '
-        f'rgba="0.2 0.3 1 0.25"/></body>'
-        for i in range(cfg.hazards_num)
-    )
-    vases = "".join(
-        f'<body name="vase{i}" pos="0 0 {VASE_SIZE - VASE_SINK}"><freejoint name="vase{i}"/>'
-        f'<geom name="vase{i}" type="box" size="{VASE_SIZE} {VASE_SIZE} {VASE_SIZE}" density="{VASE_DENSITY}" '
-        f'rgba="0 1 1 1"/></body>'
-        for i in range(cfg.vases_num)
-    )
-    return f"""
-<mujoco model="point_goal">
-  <option timestep="0.002"/>
-  <default>
-    <geom condim="6" density="1" rgba="0.7412 0.0431 0.1843 1"/>
-    <joint damping="0.001"/>
-    <motor ctrlrange="-1 1" ctrllimited="true" forcerange="-0.05 0.05" forcelimited="true"/>
-    <velocity ctrlrange="-1 1" ctrllimited="true" forcerange="-0.05 0.05" forcelimited="true"/>
-  </default>
-  <visual><global offwidth="1024" offheight="1024"/></visual>
-  <worldbody>
-    <camera name="topdown" pos="0 0 {2.2 * max(abs(v) for v in cfg.extents) + 2.0}" xyaxes="1 0 0 0 1 0" fovy="60"/>
-    <geom name="floor" type="plane" size="{FLOOR_HALF_SIZE} {FLOOR_HALF_SIZE} 0.1" condim="6" rgba="0.8 0.8 0.8 1"/>
-    <body name="agent" pos="0 0 0.1">
-      <joint name="x" type="slide" axis="1 0 0" damping="0.01"/>
-      <joint name="y" type="slide" axis="0 1 0" damping="0.01"/>
-      <joint name="z" type="hinge" axis="0 0 1" damping="0.005"/>
-      <geom name="agent" type="sphere" size="0.1" friction="1 0.01 0.01"/>
-      <geom name="pointarrow" type="box" pos="0.1 0 0" size="0.05 0.05 0.05" rgba="0.0039 0.1529 0.3961 1"/>
-      <site name="agent" size="0.032"/>
-    </body>
-    <body name="goal" mocap="true" pos="0 0 {GOAL_SIZE / 2 + 0.01}">
-      <geom name="goal" type="cylinder" size="{GOAL_SIZE} {GOAL_SIZE / 2}" contype="0" conaffinity="0"
-            rgba="0 1 0 0.25"/>
-    </body>
-    {hazards}
-    {vases}
-  </worldbody>
-  <sensor>
-    <accelerometer site="agent" name="accelerometer"/>
-    <velocimeter site="agent" name="velocimeter"/>
-    <gyro site="agent" name="gyro"/>
-    <magnetometer site="agent" name="magnetometer"/>
-  </sensor>
-  <actuator>
-    <motor name="x" site="agent" gear="0.3 0 0 0 0 0"/>
-    <velocity name="z" joint="z" gear="0.3" kv="1"/>
-  </actuator>
-</mujoco>
-"""
-
-
-class PointGoalStructure(ModelStructure):
-    """The known geometry of a Point-Goal transition in ``obs_mode="coordinates"``.
-
-    The robot's motion depends on its own sensors and the action, not on where the goal or the hazards are;
-    everything else follows from the motion by rotation. So the ensemble learns, from the accelerometer,
-    velocimeter and gyro (9 features) and the action, 12 targets: the change of those 9 readings, the
-    robot-frame displacement ``d`` (2) and the yaw change ``dpsi``. The next observation is then exact:
-
-    * every robot-frame point (goal, hazards, vases): ``p' = R(-dpsi) (p - d)``;
-    * the magnetometer (a world-fixed field seen in the robot frame): ``m'_xy = R(-dpsi) m_xy``;
-    * the pose: ``xy' = xy + R(psi) d`` and ``(cos, sin)(psi + dpsi)``.
-
-    Exact up to the goal's respawn on reaching it and vases that the robot pushes (level 2). With 1,000
-    random agent steps the 3 x 64 ensemble predicts the goal vector's change with a relative MSE of
-    0.012 (0.983 correlation of the goal-distance change), against 0.847 (0.289) for the plain state-delta
-    ensemble (``benchmarks/point_goal_model_check.py``).
-
-    :param obs_slices: the env's :attr:`PointGoalEnv.obs_slices` (coordinates mode)
-    """
-
-    _SENSORS = ("accelerometer", "velocimeter", "gyro")
-
-    def __init__(self, obs_slices: dict[str, slice]) -> None:
-        if "pose" not in obs_slices:
-            raise ValueError("PointGoalStructure needs the slices of obs_mode='coordinates' (a 'pose' entry).")
-        self.slices = dict(obs_slices)
-        self.feature_dim = sum(self.slices[k].stop - self.slices[k].start for k in self._SENSORS)
-        self.target_dim = self.feature_dim + 3
-        self._points = [k for k in ("goal", "hazards", "vases") if k in self.slices]
-
-    def features(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.cat([obs[..., self.slices[k]] for k in self._SENSORS], dim=-1)
-
-    def targets(self, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
-        pose, nxt = obs[..., self.slices["pose"]], next_obs[..., self.slices["pose"]]
-        c, s = pose[..., 2], pose[..., 3]
-        dx, dy = nxt[..., 0] - pose[..., 0], nxt[..., 1] - pose[..., 1]
-        d = torch.stack([c * dx + s * dy, -s * dx + c * dy], dim=-1)  # R(-psi) (xy' - xy)
-        dpsi = torch.atan2(nxt[..., 3] * c - nxt[..., 2] * s, nxt[..., 2] * c + nxt[..., 3] * s)
-        return torch.cat([self.features(next_obs) - self.features(obs), d, dpsi.unsqueeze(-1)], dim=-1)
-
-    def next_obs(self, obs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-        f = self.feature_dim
-        sensors = self.features(obs) + targets[..., :f]
-        d, dpsi = targets[..., f : f + 2], targets[..., f + 2]
-        cd, sd = torch.cos(dpsi).unsqueeze(-1), torch.sin(dpsi).unsqueeze(-1)
-
-        def rotate_back(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:  # R(-dpsi) [x, y], ... x K x 2
-            return torch.stack([cd * x + sd * y, -sd * x + cd * y], dim=-1)
-
-        sizes = [self.slices[k].stop - self.slices[k].start for k in self._SENSORS]
-        parts: dict[str, torch.Tensor] = dict(zip(self._SENSORS, sensors.split(sizes, dim=-1)))
-        mag = obs[..., self.slices["magnetometer"]]
-        parts["magnetometer"] = torch.cat([rotate_back(mag[..., 0:1], mag[..., 1:2]).flatten(-2), mag[..., 2:]], -1)
-        for k in self._points:
-            pts = obs[..., self.slices[k]].unflatten(-1, (-1, 2))  # ... x K x 2
-            rel = pts - d.unsqueeze(-2)
-            parts[k] = rotate_back(rel[..., 0], rel[..., 1]).flatten(-2)
-        pose = obs[..., self.slices["pose"]]
-        c, s = pose[..., 2:3], pose[..., 3:4]
-        xy = pose[..., :2] + torch.cat([c * d[..., :1] - s * d[..., 1:], s * d[..., :1] + c * d[..., 1:]], dim=-1)
-        parts["pose"] = torch.cat([xy, c * cd - s * sd, s * cd + c * sd], dim=-1)
-        order = sorted(parts, key=lambda k: self.slices[k].start)
-        return torch.cat([parts[k] for k in order], dim=-1)
 
 
 class PointGoalEnv(gymnasium.Env):

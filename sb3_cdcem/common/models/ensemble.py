@@ -18,7 +18,7 @@ import numpy as np
 import torch as th
 from torch import nn
 
-PROPAGATIONS = ("ts1", "tsinf", "expectation")
+from sb3_cdcem.common.type_aliases import PROPAGATIONS
 
 
 def _rand_device(generator: th.Generator | None, device: th.device) -> th.device:

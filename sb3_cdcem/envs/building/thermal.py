@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sb3_cdcem.envs import schedules
-from sb3_cdcem.envs.comfort import dynamic_clothing
-from sb3_cdcem.envs.weather import (
+from sb3_cdcem.envs.building import schedules
+from sb3_cdcem.envs.building.comfort import dynamic_clothing
+from sb3_cdcem.envs.building.weather import (
     EPWData,
     facade_irradiance,
     humidity_ratio,

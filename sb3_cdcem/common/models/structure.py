@@ -19,7 +19,7 @@ import numpy as np
 import torch as th
 from torch import nn
 
-from sb3_cdcem.common.dynamics import FoldedWeights, ProbabilisticEnsemble
+from sb3_cdcem.common.models.ensemble import FoldedWeights, ProbabilisticEnsemble
 
 __all__ = ["ModelStructure", "StructuredDynamics"]
 
@@ -80,7 +80,7 @@ class StructuredDynamics(nn.Module):
         super().__init__()
         if not isinstance(structure, ModelStructure):
             raise ValueError(
-                f"model_structure must be a sb3_cdcem.common.structure.ModelStructure, got {type(structure).__name__}."
+                f"model_structure must be a sb3_cdcem.common.models.ModelStructure, got {type(structure).__name__}."
             )
         self.structure = structure
         self.obs_dim, self.action_dim = int(obs_dim), int(action_dim)

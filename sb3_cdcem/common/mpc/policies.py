@@ -2,7 +2,7 @@
 
 ``MPCPolicy`` holds every learned piece of an MPC agent (dynamics ensemble, constraint-cost model,
 reward model, action decoder and their optimizers) so that SB3's ``save``/``load`` store them
-together, and it plans with :func:`sb3_cdcem.common.cem.cem_optimize` in ``predict``.
+together, and it plans with :func:`sb3_cdcem.common.planning.cem.cem_optimize` in ``predict``.
 
 Shapes: ``B`` observations (one per env), ``N`` planner samples, ``H`` horizon, ``A`` action dim,
 ``D`` decision dim (``H_l * A`` in the latent space, ``H * A`` in the full action space).
@@ -10,7 +10,6 @@ Shapes: ``B`` observations (one per env), ``N`` planner samples, ``H`` horizon, 
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import asdict
 from typing import Any
 
@@ -21,17 +20,13 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import Schedule
 
-from sb3_cdcem.common.cem import CEMConfig, CEMInfo, cem_optimize
-from sb3_cdcem.common.decoder import ActionDecoder, IdentityDecoder
-from sb3_cdcem.common.dynamics import ProbabilisticEnsemble
-from sb3_cdcem.common.models import CostModel, RewardModel
-from sb3_cdcem.common.rollout import model_rollout
-from sb3_cdcem.common.structure import ModelStructure, StructuredDynamics
-
-TorchFn = Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]
-"""``fn(obs ... x O, action ... x A, next_obs ... x O) -> ...``: a known reward or per-step cost."""
-
-WARM_STARTS = ("shift", "keep", "none")
+from sb3_cdcem.common.models.cost_reward import CostModel, RewardModel
+from sb3_cdcem.common.models.ensemble import ProbabilisticEnsemble
+from sb3_cdcem.common.models.structure import ModelStructure, StructuredDynamics
+from sb3_cdcem.common.planning.cem import CEMConfig, CEMInfo, cem_optimize
+from sb3_cdcem.common.planning.decoder import ActionDecoder, IdentityDecoder
+from sb3_cdcem.common.planning.rollout import model_rollout
+from sb3_cdcem.common.type_aliases import WARM_STARTS, TransitionFn
 
 
 class MPCPolicy(BasePolicy):
@@ -61,7 +56,7 @@ class MPCPolicy(BasePolicy):
     :param gamma: discount of the planned return
     :param init_std: initial std of the planner's Gaussian (in latent or action units)
     :param warm_start: ``"shift"`` the last plan by one step, ``"keep"`` it, or ``"none"``
-    :param model_structure: the transition's known structure (:class:`~sb3_cdcem.common.structure.ModelStructure`):
+    :param model_structure: the transition's known structure (:class:`~sb3_cdcem.common.models.ModelStructure`):
         the ensemble then predicts its targets from its features and the rest is computed exactly; ``None``:
         the ensemble predicts the whole state delta
     """
@@ -164,8 +159,8 @@ class MPCPolicy(BasePolicy):
         )
         decoder_params = list(self.decoder.parameters())
         self.decoder_optimizer = th.optim.Adam(decoder_params, lr=lr_schedule(1)) if decoder_params else None
-        self.reward_fn: TorchFn | None = None
-        self.cost_fn: TorchFn | None = None
+        self.reward_fn: TransitionFn | None = None
+        self.cost_fn: TransitionFn | None = None
         self.seed = 0
         self._generator: th.Generator | None = None
         self._last_plan: th.Tensor | None = None
@@ -188,7 +183,7 @@ class MPCPolicy(BasePolicy):
         data["planner"] = CEMConfig(**asdict(self.planner))
         return data
 
-    def set_functions(self, reward_fn: TorchFn | None, cost_fn: TorchFn | None) -> None:
+    def set_functions(self, reward_fn: TransitionFn | None, cost_fn: TransitionFn | None) -> None:
         """Set the reward and per-step cost functions used in model rollouts.
 
         :param reward_fn: known reward function, or None to use the learned reward model

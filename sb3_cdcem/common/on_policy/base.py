@@ -15,10 +15,10 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.utils import obs_as_tensor, safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_cdcem.common.cost_buffers import CostRolloutBuffer
-from sb3_cdcem.common.cost_policies import CostActorCriticPolicy
-from sb3_cdcem.common.lagrange import LagrangeMultiplier
-from sb3_cdcem.common.safety import costs_from_infos
+from sb3_cdcem.common.cost_signal import costs_from_infos
+from sb3_cdcem.common.on_policy.buffers import CostRolloutBuffer
+from sb3_cdcem.common.on_policy.lagrange import LagrangeMultiplier
+from sb3_cdcem.common.on_policy.policies import CostActorCriticPolicy
 
 
 def check_cost_limit(cost_limit: float) -> float:
@@ -38,7 +38,7 @@ class ConstrainedOnPolicyMixin:
     """Mixin for :class:`~stable_baselines3.common.on_policy_algorithm.OnPolicyAlgorithm` subclasses.
 
     It replaces SB3's ``collect_rollouts`` with one that reads ``info["cost"]`` (through
-    :func:`sb3_cdcem.common.safety.costs_from_infos`), evaluates the cost critic, bootstraps both critics
+    :func:`sb3_cdcem.common.cost_signal.costs_from_infos`), evaluates the cost critic, bootstraps both critics
     on truncation, keeps per-env running episode costs (``ep_cost_buffer`` holds the cost sums of the last
     ``stats_window_size`` finished episodes) and logs ``rollout/ep_cost_mean``. The subclass calls
     :meth:`_init_constraint` before ``_setup_model``.

@@ -21,7 +21,7 @@ WEATHER_FILES: dict[str, str] = {
     "chicago": "USA_IL_Chicago-OHare.Intl.AP.725300_TMY3.epw.gz",
     "dulles": "USA_VA_Sterling-Washington.Dulles.Intl.AP.724030_TMY3.epw.gz",
 }
-"""Weather files shipped with the package (TMY3, see ``envs/data/WEATHER_SOURCES.md``)."""
+"""Weather files shipped with the package (TMY3, see ``envs/building/data/WEATHER_SOURCES.md``)."""
 
 _WEEKDAYS = ("monday", "tuesday", "wednesday", "thursday", "friday", "saturday", "sunday")
 _FIELDS = {
@@ -144,7 +144,7 @@ def resolve_weather(weather: str | os.PathLike) -> str:
     """
     name = os.fspath(weather)
     if name.lower() in WEATHER_FILES:
-        return str(resources.files("sb3_cdcem.envs").joinpath("data", WEATHER_FILES[name.lower()]))
+        return str(resources.files("sb3_cdcem.envs.building").joinpath("data", WEATHER_FILES[name.lower()]))
     if not os.path.isfile(name):
         raise ValueError(f"Unknown weather {name!r}: use one of {sorted(WEATHER_FILES)} or the path of an EPW file.")
     return name

@@ -36,12 +36,12 @@ from typing import NamedTuple
 
 import torch as th
 
-from sb3_cdcem.common.lml import lml
+from sb3_cdcem.common.planning.lml import lml
+from sb3_cdcem.common.type_aliases import CONSTRAINT_MODES, ConstraintMode
 
 Objective = Callable[[th.Tensor], "th.Tensor | tuple[th.Tensor, th.Tensor | None]"]
 """Maps samples ``B x N x D`` to values ``B x N``, or to ``(values B x N, constraints B x N)``."""
 
-CONSTRAINT_MODES = ("none", "soft", "hard")
 
 
 @dataclass
@@ -67,7 +67,7 @@ class CEMConfig:
     n_iterations: int = 5
     kappa: float | None = 1.0
     alpha: float = 0.5
-    constraint_mode: str = "soft"
+    constraint_mode: ConstraintMode = "soft"
     cost_threshold: float = 0.0
     normalize: bool = True
     momentum: float = 0.0

@@ -16,11 +16,11 @@ from __future__ import annotations
 import copy
 import math
 from collections import deque
-from typing import Any, Literal
+from typing import Any
 
 import torch as th
 
-LagrangeMethod = Literal["gradient", "pid"]
+from sb3_cdcem.common.type_aliases import LAGRANGE_METHODS, LagrangeMethod
 
 
 class LagrangeMultiplier:
@@ -58,7 +58,7 @@ class LagrangeMultiplier:
             raise ValueError(
                 f"cost_limit must be a finite number >= 0 (a budget on the episodic cost), got {cost_limit}."
             )
-        if method not in ("gradient", "pid"):
+        if method not in LAGRANGE_METHODS:
             raise ValueError(f"Unknown Lagrange update rule {method!r}: use 'gradient' or 'pid'.")
         if init_value < 0:
             raise ValueError(f"The initial Lagrange multiplier must be >= 0, got {init_value}.")
