@@ -39,8 +39,10 @@ def test_unconstrained_quadratic_converges_to_minimiser(kappa: float | None) -> 
 @pytest.mark.parametrize(
     "config",
     [
-        CEMConfig(n_samples=300, n_elites=30, n_iterations=30, kappa=1.0, alpha=0.3, constraint_mode="soft"),
-        CEMConfig(n_samples=300, n_elites=30, n_iterations=30, kappa=None, constraint_mode="hard"),
+        CEMConfig(n_samples=300, n_elites=30, n_iterations=30, kappa=1.0, alpha=0.3, constraint_mode="soft",
+                  cost_threshold=0.0, momentum=0.0),
+        CEMConfig(n_samples=300, n_elites=30, n_iterations=30, kappa=None, constraint_mode="hard", cost_threshold=0.0,
+                  momentum=0.0),
     ],
     ids=["cdcem", "hard-cce"],
 )

@@ -23,22 +23,42 @@ _MISSING_COST_FIX = (
 )
 
 
+def cost_from_info(info: dict[str, Any], env_index: int | None = None) -> float:
+    """Read the cost of one step from its ``info`` dict.
+
+    :param info: the step's info
+    :param env_index: the env's index in a VecEnv (for the message), or None
+    :return: the cost, a finite float
+    :raises ValueError: when ``info["cost"]`` is missing, not a scalar number, or not finite
+    """
+    where = "" if env_index is None else f" (env index {env_index})"
+    if COST_KEY not in info:
+        raise ValueError(
+            f"The environment gave no info['cost']{where}; info keys: {sorted(info)}. " + _MISSING_COST_FIX
+        )
+    raw = info[COST_KEY]
+    if isinstance(raw, (str, bytes)) or np.ndim(raw) != 0 and np.size(raw) != 1:
+        raise ValueError(
+            f"info['cost']{where} must be one number per step, got {raw!r} ({type(raw).__name__}, "
+            f"shape {np.shape(raw)}). Return the step's constraint cost as a float (0.0 when safe)."
+        )
+    try:
+        cost = float(np.asarray(raw).reshape(()))
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"info['cost']{where} must be a number, got {raw!r}: {error}.") from None
+    if not np.isfinite(cost):
+        raise ValueError(f"info['cost']{where} must be finite, got {cost}. Check the environment's cost signal.")
+    return cost
+
+
 def costs_from_infos(infos: Sequence[dict[str, Any]]) -> np.ndarray:
     """Read the per-step costs of a VecEnv step.
 
     :param infos: the ``infos`` list returned by ``VecEnv.step`` (one dict per env)
     :return: float32 array of shape ``(n_envs,)``
-    :raises ValueError: when an info dict has no ``"cost"`` key or the cost is not finite
+    :raises ValueError: when an info dict has no valid ``"cost"`` (see :func:`cost_from_info`)
     """
-    costs = np.empty(len(infos), dtype=np.float32)
-    for i, info in enumerate(infos):
-        if COST_KEY not in info:
-            raise ValueError(f"The environment gave no info['cost'] (env index {i}, info keys: {sorted(info)}). "
-                             + _MISSING_COST_FIX)
-        costs[i] = float(info[COST_KEY])
-    if not np.all(np.isfinite(costs)):
-        raise ValueError(f"info['cost'] must be a finite float, got {costs.tolist()}.")
-    return costs
+    return np.array([cost_from_info(info, i) for i, info in enumerate(infos)], dtype=np.float32).reshape(len(infos))
 
 
 def check_box_action_space(action_space: spaces.Space, algo: str) -> None:

@@ -8,6 +8,9 @@ import numpy as np
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_cdcem.common.cost_signal import cost_from_info
+from sb3_cdcem.common.monitor import EpisodeCostTracker
+
 #: Trials whose mean evaluation cost exceeds the limit score ``-INFEASIBLE_OFFSET - excess``.
 INFEASIBLE_OFFSET = 1e9
 
@@ -38,19 +41,21 @@ def constrained_score(mean_reward: float, mean_cost: float, cost_limit: float) -
 class EpisodeCostCounter:
     """Callback of ``evaluate_policy`` that sums ``info["cost"]`` over each evaluated episode.
 
+    A step without a valid ``info["cost"]`` raises the same ``ValueError`` as training
+    (:func:`sb3_cdcem.common.cost_signal.cost_from_info`).
+
     :param n_envs: number of envs of the evaluated VecEnv
     """
 
     def __init__(self, n_envs: int) -> None:
-        self.running = np.zeros(n_envs)
+        self.tracker = EpisodeCostTracker(n_envs)
         self.episode_costs: list[float] = []
 
     def __call__(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
         i = int(locals_["i"])
-        self.running[i] += float(locals_["info"].get("cost", 0.0))
-        if locals_["done"]:
-            self.episode_costs.append(float(self.running[i]))
-            self.running[i] = 0.0
+        finished = self.tracker.update_one(i, cost_from_info(locals_["info"], i), bool(locals_["done"]))
+        if finished is not None:
+            self.episode_costs.append(finished)
 
 
 def evaluate_with_cost(model: Any, env: VecEnv, n_eval_episodes: int = 5, deterministic: bool = True

@@ -66,11 +66,11 @@ class CEMConfig:
     n_elites: int = 50
     n_iterations: int = 5
     kappa: float | None = 1.0
-    alpha: float = 0.5
+    alpha: float = 0.3
     constraint_mode: ConstraintMode = "soft"
-    cost_threshold: float = 0.0
+    cost_threshold: float = 0.1
     normalize: bool = True
-    momentum: float = 0.0
+    momentum: float = 0.1
     min_std: float = 0.0
 
     def __post_init__(self) -> None:
