@@ -41,3 +41,34 @@ def test_check_choice_and_bool() -> None:
     assert check_bool("flag", np.bool_(True)) is True
     with pytest.raises(ValueError, match=r"flag must be True or False, got 1"):
         check_bool("flag", 1)
+
+
+def test_cost_from_info_names_info_cost() -> None:
+    from sb3_cdcem.common.cost_signal import cost_from_info, costs_from_infos
+
+    assert cost_from_info({"cost": np.float32(1.5)}) == 1.5
+    assert cost_from_info({"cost": np.array([2.0])}) == 2.0
+    with pytest.raises(ValueError, match=r"no info\['cost'\].*SafetyGymnasiumAdapter"):
+        cost_from_info({"reward": 1.0})
+    with pytest.raises(ValueError, match=r"info\['cost'\] \(env index 1\) must be one number per step, got 'high'"):
+        costs_from_infos([{"cost": 0.0}, {"cost": "high"}])
+    with pytest.raises(ValueError, match=r"info\['cost'\] must be one number per step.*shape \(3,\)"):
+        cost_from_info({"cost": np.zeros(3)})
+    with pytest.raises(ValueError, match=r"info\['cost'\] must be finite, got nan"):
+        cost_from_info({"cost": math.nan})
+    with pytest.raises(ValueError, match=r"info\['cost'\] must be a number, got None"):
+        cost_from_info({"cost": None})
+
+
+def test_explain_step_errors_names_the_adapter() -> None:
+    from sb3_cdcem.common.cost_signal import explain_step_errors
+
+    def six_tuple() -> tuple:
+        return (0, 1.0, 0.5, False, False, {})
+
+    with pytest.raises(ValueError, match=r"MPCCDCEM: .*6-tuple.*SafetyGymnasiumAdapter"):
+        with explain_step_errors("MPCCDCEM"):
+            _obs, _reward, _terminated, _truncated, _info = six_tuple()  # type: ignore[misc]
+    with pytest.raises(ValueError, match="unrelated"):
+        with explain_step_errors("MPCCDCEM"):
+            raise ValueError("unrelated")

@@ -6,7 +6,8 @@ per-step constraint cost in ``info["cost"]`` (a float, ``0.0`` when safe).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -59,6 +60,29 @@ def costs_from_infos(infos: Sequence[dict[str, Any]]) -> np.ndarray:
     :raises ValueError: when an info dict has no valid ``"cost"`` (see :func:`cost_from_info`)
     """
     return np.array([cost_from_info(info, i) for i, info in enumerate(infos)], dtype=np.float32).reshape(len(infos))
+
+
+@contextmanager
+def explain_step_errors(algo: str) -> Iterator[None]:
+    """Turn the unpacking error of an env whose ``step`` is not gymnasium's 5-tuple into one that says the fix.
+
+    Wrap the ``env.step`` calls of a training or evaluation loop in it. A Safety-Gymnasium env returns
+    ``(obs, reward, cost, terminated, truncated, info)``; SB3 unpacks five values and fails with
+    ``too many values to unpack``.
+
+    :param algo: the algorithm's name, used in the message
+    """
+    try:
+        yield
+    except ValueError as error:
+        if "values to unpack (expected 5" not in str(error):
+            raise
+        raise ValueError(
+            f"{algo}: the environment's step did not return gymnasium's 5-tuple (obs, reward, terminated, "
+            f"truncated, info) ({error}). A Safety-Gymnasium-style env returns the 6-tuple (obs, reward, cost, "
+            "terminated, truncated, info): wrap it with sb3_cdcem.envs.wrappers.SafetyGymnasiumAdapter, which "
+            "moves the cost into info['cost']."
+        ) from error
 
 
 def check_box_action_space(action_space: spaces.Space, algo: str) -> None:
