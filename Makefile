@@ -1,7 +1,7 @@
 .PHONY: install test test-slow lint format type bench
 
 install:
-	pip install torch==2.13.0
+	pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
 	pip install -e ".[dev]"
 
 test:

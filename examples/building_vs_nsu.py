@@ -15,7 +15,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-import sb3_cdcem.envs  # noqa: F401  (registers the env ids)
 from sb3_cdcem import MPCCDCEM
 from sb3_cdcem.common.env_util import make_cost_vec_env
 from sb3_cdcem.envs.building import NSUController

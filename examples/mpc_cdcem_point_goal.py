@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import os
 
-import sb3_cdcem.envs  # noqa: F401  (registers the env ids)
 from sb3_cdcem import MPCCDCEM
 from sb3_cdcem.common.callbacks import CostEvalCallback
 from sb3_cdcem.common.env_util import make_cost_vec_env

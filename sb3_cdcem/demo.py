@@ -12,7 +12,6 @@ import os
 import gymnasium as gym
 import numpy as np
 
-import sb3_cdcem.envs  # noqa: F401
 from sb3_cdcem import MPCCDCEM
 
 
