@@ -32,17 +32,22 @@ def make_cost_vec_env(
     monitor_kwargs: dict[str, Any] | None = None,
     wrapper_kwargs: dict[str, Any] | None = None,
 ) -> VecEnv:
-    """``make_vec_env`` with the same arguments as stable-baselines3's, building ``Monitor(EpisodeCostInfo(env))``.
+    """``make_vec_env`` with the same arguments as stable-baselines3's, building
+    ``Monitor(EpisodeCostInfo(wrapper_class(env)))``.
 
-    Monitor files (``<monitor_dir>/<rank>.monitor.csv``) get an ``episode_cost`` column. Each env's thunk
-    imports :mod:`sb3_cdcem.envs` first, so env ids of this package resolve in subprocess workers.
+    Monitor files (``<monitor_dir>/<rank>.monitor.csv``) get an ``episode_cost`` column. Unlike SB3's
+    ``make_vec_env``, ``wrapper_class`` (rl-zoo3's ``env_wrapper``) goes *inside* the monitor: a wrapper that adds
+    or changes ``info["cost"]`` (``CostFunctionWrapper``, an action repeat) changes what the algorithm sees, so the
+    monitor must record the same cost, return and length. One path for the cost: env, wrappers, then the
+    algorithm, the monitor file, TensorBoard and the evaluation all read the same ``info["cost"]``. Each env's
+    thunk imports :mod:`sb3_cdcem.envs` first, so env ids of this package resolve in subprocess workers.
 
     :param env_id: a registered id or a callable returning an env
     :param n_envs: number of envs
     :param seed: base seed (env ``rank`` gets ``seed + rank`` for its action space, the VecEnv is seeded with it)
     :param start_index: rank of the first env
     :param monitor_dir: folder of the monitor CSVs (None: no file)
-    :param wrapper_class: wrapper applied outside the Monitor
+    :param wrapper_class: wrapper applied to the env, inside the monitor
     :param env_kwargs: keyword arguments of the env
     :param vec_env_cls: ``DummyVecEnv`` (default) or ``SubprocVecEnv``
     :param vec_env_kwargs: keyword arguments of the VecEnv class
@@ -69,10 +74,9 @@ def make_cost_vec_env(
             path = os.path.join(monitor_dir, str(rank)) if monitor_dir is not None else None
             if path is not None:
                 os.makedirs(monitor_dir, exist_ok=True)  # type: ignore[arg-type]
-            env = Monitor(EpisodeCostInfo(env), filename=path, info_keywords=keywords, **monitor_kwargs)
             if wrapper_class is not None:
                 env = wrapper_class(env, **wrapper_kwargs)
-            return env
+            return Monitor(EpisodeCostInfo(env), filename=path, info_keywords=keywords, **monitor_kwargs)
 
         return _init
 

@@ -13,12 +13,18 @@ if TYPE_CHECKING:
 
 
 class CostTrialEvalCallback(CostEvalCallback):
-    """Evaluation of an optuna trial: reports the constrained score and prunes (rl-zoo3's ``TrialEvalCallback``).
+    """Evaluation of an optuna trial (rl-zoo3's ``TrialEvalCallback``): stores return and cost, and prunes on return.
 
     The cost limit is read from the trial's user attribute ``"cost_limit"`` (set by the objective of
-    :func:`safe_experiment_manager`), else ``cost_limit``, else the episodic return alone is reported.
-    Every evaluation stores ``mean_reward``, ``mean_cost``, ``feasible`` and ``constrained_score`` as user
-    attributes of the trial.
+    :func:`~sb3_cdcem.zoo.exp_manager.safe_experiment_manager`), else ``cost_limit``. Every evaluation stores
+    ``mean_reward``, ``mean_cost``, ``feasible`` and ``constrained_score`` as user attributes of the trial.
+
+    The pruner sees the mean **return** of each evaluation (``trial.report``), not the constrained score: a
+    Lagrangian method is typically above the cost limit early in training, and a score that puts every
+    infeasible evaluation below every feasible one would prune it for that alone. Feasibility reaches the
+    samplers as the trial's constraint ``"cost" = mean_cost - cost_limit`` (optuna's ``Trial.set_constraint``,
+    feasible when ``<= 0``; TPE, GP and NSGA-II samplers use it), updated at every evaluation, and the objective
+    through the final constrained score.
 
     :param eval_env: the evaluation env
     :param trial: the optuna trial
@@ -51,8 +57,10 @@ class CostTrialEvalCallback(CostEvalCallback):
         self.trial.set_user_attr("mean_cost", self.last_mean_cost)
         if self.cost_limit is not None:
             self.trial.set_user_attr("feasible", bool(self.last_mean_cost <= self.cost_limit))
+            if self.last_mean_cost == self.last_mean_cost:  # optuna refuses a NaN constraint
+                self.trial.set_constraint("cost", self.last_mean_cost - self.cost_limit)
         self.trial.set_user_attr("constrained_score", self.last_score)
-        self.trial.report(self.last_score, self.eval_idx)
+        self.trial.report(self.last_mean_reward, self.eval_idx)
         if self.trial.should_prune():
             self.is_pruned = True
             return False

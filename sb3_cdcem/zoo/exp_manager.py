@@ -21,8 +21,10 @@ def safe_experiment_manager() -> type:
 
     It adds the keyword ``cost_limit`` (None: the ``cost_limit`` hyperparameter when the config has one, else
     :data:`DEFAULT_COST_LIMIT`), defaults ``config`` to :func:`default_config_path` for this package's
-    algorithms, evaluates with :class:`CostEvalCallback`, and returns the trial's :func:`constrained_score`
-    from ``objective``.
+    algorithms, evaluates with :class:`~sb3_cdcem.common.callbacks.CostEvalCallback`, returns the trial's
+    :func:`~sb3_cdcem.common.evaluation.constrained_score` from ``objective``; each trial carries its cost constraint
+    (optuna's ``Trial.set_constraint``) so that the samplers know which trials kept the limit, and the pruner
+    sees returns only (see :class:`~sb3_cdcem.zoo.callbacks.CostTrialEvalCallback`).
 
     :return: the class
     """
