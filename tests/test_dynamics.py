@@ -211,7 +211,7 @@ def test_folded_forward_matches_reference(hidden: tuple[int, ...]) -> None:
     members = th.tensor([3, 1])
     model.elite_idx.copy_(members)  # fold_weights() folds the elites
     o, a = obs[:100].reshape(2, 50, 3), act[:100].reshape(2, 50, 2)
-    ref_mean, ref_logvar = model._to_original(*model._forward_normalized(model._inputs(o, a), members))
+    ref_mean, ref_logvar = model._to_original(*model.forward_normalized(model._inputs(o, a), members))
     mean, std = model._forward_folded(o, a, model.fold_weights())
     assert th.allclose(mean, ref_mean, atol=1e-10)
     assert th.allclose(std, th.exp(0.5 * ref_logvar), atol=1e-10)

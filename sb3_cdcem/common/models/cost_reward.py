@@ -4,88 +4,37 @@ Contract of a known function: a callable on torch tensors
 ``fn(obs: ... x O, action: ... x A, next_obs: ... x O) -> ...`` (same leading dims). Reward
 callables return the per-step reward; cost callables return the per-step *expected* cost
 (for the learned :class:`CostModel`, its probability of a violation).
+
+Both models are fitted with the package's one mini-batch loop (:mod:`~sb3_cdcem.common.models.training`):
+a random hold-out split, then every epoch one shuffled pass over the training rows in mini-batches.
 """
 
 from __future__ import annotations
-
-from collections.abc import Callable
 
 import numpy as np
 import torch as th
 from torch import nn
 
 from sb3_cdcem.common.models.ensemble import Normalizer
+from sb3_cdcem.common.models.training import holdout_split, shuffled_batches, train_minibatches
+from sb3_cdcem.common.validation import check_int
 
 
 def _mlp(in_size: int, hidden_sizes: tuple[int, ...], out_size: int, activation: type[nn.Module]) -> nn.Sequential:
-    """:return: an MLP ``in_size -> hidden_sizes -> out_size`` (no output activation)"""
+    """An MLP ``in_size -> hidden_sizes -> out_size`` (no output activation), ``... x in_size -> ... x out_size``.
+
+    :param in_size: input size
+    :param hidden_sizes: hidden layer sizes
+    :param out_size: output size
+    :param activation: activation module class (after every hidden layer)
+    :return: the network
+    """
     layers: list[nn.Module] = []
     for hidden in hidden_sizes:
         layers += [nn.Linear(in_size, hidden), activation()]
         in_size = hidden
     layers.append(nn.Linear(in_size, out_size))
     return nn.Sequential(*layers)
-
-
-def _split(
-    n: int, holdout_ratio: float, generator: th.Generator | None, device: th.device
-) -> tuple[th.Tensor, th.Tensor]:
-    """Random train / held-out split of ``n`` rows.
-
-    :return: train indices and held-out indices (the train indices when ``holdout_ratio`` is 0)
-    """
-    if n < 2:
-        raise ValueError(f"Fitting needs at least 2 samples, got {n}. Collect more data first.")
-    if not 0.0 <= holdout_ratio < 1.0:
-        raise ValueError(f"holdout_ratio must be in [0, 1), got {holdout_ratio}.")
-    n_val = min(max(int(round(n * holdout_ratio)), 1 if holdout_ratio > 0 else 0), n - 1)
-    rdev = generator.device if generator is not None else device
-    perm = th.randperm(n, generator=generator, device=rdev).to(device)
-    return perm[n_val:], (perm[:n_val] if n_val > 0 else perm[n_val:])
-
-
-def _epoch_batches(n: int, batch_size: int, generator: th.Generator | None, device: th.device) -> list[th.Tensor]:
-    """:return: a shuffled partition of ``range(n)`` into mini-batches of ``batch_size``"""
-    if batch_size < 1:
-        raise ValueError(f"batch_size must be >= 1, got {batch_size}.")
-    rdev = generator.device if generator is not None else device
-    return list(th.randperm(n, generator=generator, device=rdev).to(device).split(batch_size))
-
-
-def _train_epochs(
-    module: nn.Module,
-    train_idx: th.Tensor,
-    loss_of: Callable[[th.Tensor], th.Tensor],
-    epochs: int,
-    batch_size: int,
-    optimizer: th.optim.Optimizer,
-    generator: th.Generator | None,
-) -> float:
-    """Mini-batch training shared by the cost and reward models.
-
-    :param module: the model (put in train mode, then back in eval mode)
-    :param train_idx: row indices of the training data, ``n``
-    :param loss_of: scalar loss of a mini-batch of row indices
-    :param epochs: passes over the training data
-    :param batch_size: mini-batch size
-    :param optimizer: optimizer over the module's parameters
-    :param generator: random generator for the shuffling
-    :return: mean loss of the last epoch
-    """
-    module.train()
-    epoch_loss = float("nan")
-    for _ in range(epochs):
-        total = th.zeros((), device=train_idx.device)
-        batches = _epoch_batches(len(train_idx), batch_size, generator, train_idx.device)
-        for batch in batches:
-            loss = loss_of(train_idx[batch])
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            total = total + loss.detach()
-        epoch_loss = float(total / len(batches))
-    module.eval()
-    return epoch_loss
 
 
 class CostModel(nn.Module):
@@ -160,23 +109,28 @@ class CostModel(nn.Module):
             raise ValueError(
                 f"CostModel.fit needs next_obs N x {self.obs_dim} and costs N, got {tuple(x.shape)}, {tuple(y.shape)}."
             )
-        if epochs < 1:
-            raise ValueError(f"epochs must be >= 1, got {epochs}.")
-        train_idx, val_idx = _split(x.shape[0], holdout_ratio, generator, device)
+        check_int("epochs", epochs, minimum=1)
+        check_int("batch_size", batch_size, minimum=1)
+        train_idx, val_idx = holdout_split(x.shape[0], holdout_ratio, generator, device)
         self.normalizer.update(x[train_idx])
         n_pos = y[train_idx].sum()
         pos_weight = (len(train_idx) - n_pos) / n_pos if balance_classes and n_pos > 0 else th.ones((), device=device)
         loss_fn = nn.BCEWithLogitsLoss(pos_weight=pos_weight.reshape(1))
-        epoch_loss = _train_epochs(
-            self, train_idx, lambda rows: loss_fn(self(x[rows]), y[rows]), epochs, batch_size, optimizer, generator
+        self.train()
+        result = train_minibatches(
+            lambda rows: loss_fn(self(x[rows]), y[rows]),  # rows: b
+            lambda: shuffled_batches(train_idx, batch_size, generator),
+            optimizer,
+            epochs,
         )
+        self.eval()
         with th.no_grad():
             pred = (self(x[val_idx]) > 0).float()
             truth = y[val_idx]
             accuracy = float((pred == truth).float().mean())
             positives = truth.sum()
             recall = float((pred * truth).sum() / positives) if positives > 0 else float("nan")
-        return {"cost_model_loss": epoch_loss, "cost_model_accuracy": accuracy, "cost_model_recall": recall}
+        return {"cost_model_loss": result.train_loss, "cost_model_accuracy": accuracy, "cost_model_recall": recall}
 
 
 class RewardModel(nn.Module):
@@ -214,7 +168,11 @@ class RewardModel(nn.Module):
         return self.target_normalizer.mean.device
 
     def _normalized(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
-        """:return: z-scored reward predictions ``... x 1``"""
+        """:param obs: states ``... x O``
+        :param action: actions ``... x A``
+        :param next_obs: next states ``... x O``
+        :return: z-scored reward predictions ``... x 1``
+        """
         return self.net(self.input_normalizer.normalize(th.cat([obs, action, next_obs], dim=-1)))
 
     def forward(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
@@ -268,17 +226,23 @@ class RewardModel(nn.Module):
                 f"{self.obs_dim}, rewards N; got {tuple(o.shape)}, {tuple(a.shape)}, {tuple(n.shape)}, "
                 f"{tuple(r.shape)}."
             )
-        if epochs < 1:
-            raise ValueError(f"epochs must be >= 1, got {epochs}.")
-        train_idx, val_idx = _split(size, holdout_ratio, generator, device)
-        inputs = th.cat([o, a, n], dim=-1)
+        check_int("epochs", epochs, minimum=1)
+        check_int("batch_size", batch_size, minimum=1)
+        train_idx, val_idx = holdout_split(size, holdout_ratio, generator, device)
+        inputs = th.cat([o, a, n], dim=-1)  # N x (2O + A)
         self.input_normalizer.update(inputs[train_idx])
         self.target_normalizer.update(r[train_idx])
-        target = self.target_normalizer.normalize(r)
+        target = self.target_normalizer.normalize(r)  # N x 1
+
         def loss_of(rows: th.Tensor) -> th.Tensor:
+            """:param rows: row indices ``b`` :return: z-scored MSE of the mini-batch"""
             return ((self.net(self.input_normalizer.normalize(inputs[rows])) - target[rows]) ** 2).mean()
 
-        epoch_loss = _train_epochs(self, train_idx, loss_of, epochs, batch_size, optimizer, generator)
+        self.train()
+        result = train_minibatches(
+            loss_of, lambda: shuffled_batches(train_idx, batch_size, generator), optimizer, epochs
+        )
+        self.eval()
         with th.no_grad():
             val_mse = float(((self(o[val_idx], a[val_idx], n[val_idx]) - r[val_idx, 0]) ** 2).mean())
-        return {"reward_model_loss": epoch_loss, "reward_model_val_mse": val_mse}
+        return {"reward_model_loss": result.train_loss, "reward_model_val_mse": val_mse}

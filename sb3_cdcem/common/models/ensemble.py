@@ -1,12 +1,16 @@
 """PETS-style probabilistic ensemble of Gaussian MLPs that predicts state deltas.
 
-Every member ``e`` maps a z-scored ``(obs, action)`` to the mean and log-variance of the
-z-scored state delta ``next_obs - obs``. Members are computed together with batched matrix
-products (weights ``E x in x out``), so there is no Python loop over members.
+Every member ``e`` maps a z-scored ``(obs, action)`` (``O + A``) to the mean and log-variance of the
+z-scored state delta ``next_obs - obs`` (``T = O``; or of other targets of size ``T``, see
+:class:`~sb3_cdcem.common.models.structure.StructuredDynamics`). Members are computed together with
+batched matrix products (weights ``E x in x out``), so there is no Python loop over members.
 
-Units: training (:meth:`ProbabilisticEnsemble.loss`, validation MSE) works on z-scored deltas;
-:meth:`ProbabilisticEnsemble.forward` and :meth:`ProbabilisticEnsemble.step` return original units.
+Units: training (:meth:`ProbabilisticEnsemble.loss`, :meth:`ProbabilisticEnsemble.loss_normalized`,
+validation MSE) and :meth:`ProbabilisticEnsemble.forward_normalized` work on z-scored data;
+:meth:`ProbabilisticEnsemble.forward` and :meth:`ProbabilisticEnsemble.step` use original units.
 The log-variance bounds ``min_logvar`` / ``max_logvar`` apply in the z-scored units.
+:meth:`ProbabilisticEnsemble.fit` uses the package's one mini-batch loop
+(:mod:`~sb3_cdcem.common.models.training`).
 """
 
 from __future__ import annotations
@@ -18,12 +22,16 @@ import numpy as np
 import torch as th
 from torch import nn
 
+from sb3_cdcem.common.models.training import (
+    BestWeights,
+    bootstrap_rows,
+    holdout_split,
+    member_batches,
+    rand_device,
+    train_minibatches,
+)
 from sb3_cdcem.common.type_aliases import PROPAGATIONS
-
-
-def _rand_device(generator: th.Generator | None, device: th.device) -> th.device:
-    """:return: the device random numbers are drawn on (the generator's, else ``device``)"""
-    return generator.device if generator is not None else device
+from sb3_cdcem.common.validation import check_int
 
 
 class Normalizer(nn.Module):
@@ -103,8 +111,9 @@ class FoldedWeights(NamedTuple):
 
     Shapes for ``K`` members, observation ``O``, action ``A``, first hidden width ``U``: ``w_obs``
     ``K x O x U``, ``w_act`` ``K x A x U``, ``b_in`` ``K x 1 x U``; ``layers`` the later ``(weight, bias)``
-    pairs, the last one giving ``[delta mean, raw log-variance - max_logvar]`` (``2O`` columns); the
-    soft-bounded variance is ``var0 + var1 * sigmoid(that)`` (``var0``, ``var1``: ``O``).
+    pairs (``K x U_i x U_{i+1}``, ``K x 1 x U_{i+1}``), the last one giving ``[target mean, raw log-variance -
+    max_logvar]`` (``2T`` columns, ``T`` the target size, ``O`` for deltas); the soft-bounded variance is
+    ``var0 + var1 * sigmoid(that)`` (``var0``, ``var1``: ``T``).
     """
 
     w_obs: th.Tensor
@@ -186,14 +195,18 @@ class ProbabilisticEnsemble(nn.Module):
         return self.output.weight.device
 
     # ------------------------------------------------------------------ core network
-    def _forward_normalized(
+    def forward_normalized(
         self, x: th.Tensor, members: th.Tensor | None = None
     ) -> tuple[th.Tensor, th.Tensor]:
-        """Run members on z-scored inputs.
+        """Run members on z-scored inputs (the network itself, without the normalisers).
+
+        Inputs are z-scored with ``input_normalizer`` (``input_normalizer.normalize(cat([obs, action], -1))``);
+        ``target_normalizer.denormalize(mean)`` gives the mean in original units. The log-variance is
+        soft-bounded into ``[min_logvar, max_logvar]``.
 
         :param x: z-scored inputs ``K x B x (O + A)``
-        :param members: ``K`` member indices, or ``None`` for all (``K = E``)
-        :return: z-scored delta mean and bounded log-variance, each ``K x B x O``
+        :param members: ``K`` member indices (LongTensor), or ``None`` for all (``K = E``)
+        :return: z-scored target (delta) mean and bounded log-variance, each ``K x B x T``
         """
         for layer in self.hidden:
             x = self.activation(layer(x, members))
@@ -243,7 +256,7 @@ class ProbabilisticEnsemble(nn.Module):
     ) -> tuple[th.Tensor, th.Tensor]:
         """Members' delta mean and std in original units, from weights with the normalisers folded in.
 
-        The same function as ``_to_original(*_forward_normalized(normalize([obs, action])))``, computed with
+        The same function as ``_to_original(*forward_normalized(normalize([obs, action])))``, computed with
         fewer passes over the particles (the planner's hot path): the input z-score is folded into the
         first layer, which takes ``obs`` and ``action`` apart (no concatenation), and the target scale
         into the output layer, whose mean and log-variance columns are one matrix product.
@@ -266,11 +279,21 @@ class ProbabilisticEnsemble(nn.Module):
         return mean, (var.sqrt_() if no_grad else var.sqrt())
 
     def _inputs(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
-        """:return: z-scored ``[obs, action]``, ``... x (O + A)``"""
+        """Z-score ``[obs, action]`` with ``input_normalizer``.
+
+        :param obs: observations ``... x O``
+        :param action: actions ``... x A``
+        :return: z-scored ``[obs, action]``, ``... x (O + A)``
+        """
         return self.input_normalizer.normalize(th.cat([obs, action], dim=-1))
 
     def _to_original(self, mean: th.Tensor, logvar: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """Map z-scored delta mean / log-variance (``... x O``) to original units."""
+        """Map z-scored target mean and log-variance to original units.
+
+        :param mean: z-scored mean ``... x T``
+        :param logvar: z-scored log-variance ``... x T``
+        :return: mean and log-variance in original units, each ``... x T``
+        """
         return self.target_normalizer.denormalize(mean), logvar + 2.0 * th.log(self.target_normalizer.std)
 
     def forward(self, obs: th.Tensor, action: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
@@ -278,7 +301,7 @@ class ProbabilisticEnsemble(nn.Module):
 
         :param obs: observations ``E x B x O`` (or ``B x O``, shared by all members)
         :param action: actions ``E x B x A`` (or ``B x A``)
-        :return: delta mean and log-variance in original units, each ``E x B x O``
+        :return: delta (target) mean and log-variance in original units, each ``E x B x T``
         """
         x = self._inputs(obs, action)
         if x.ndim == 2:
@@ -287,32 +310,41 @@ class ProbabilisticEnsemble(nn.Module):
             raise ValueError(
                 f"forward needs E x B x (O + A) inputs with E={self.ensemble_size} (or B x ...), got {tuple(x.shape)}."
             )
-        return self._to_original(*self._forward_normalized(x))
+        return self._to_original(*self.forward_normalized(x))
 
     # ------------------------------------------------------------------ training
-    def _loss_normalized(self, x: th.Tensor, target: th.Tensor) -> th.Tensor:
-        """Gaussian NLL on z-scored data plus the log-variance bound penalty.
+    def loss_normalized(self, x: th.Tensor, target: th.Tensor) -> th.Tensor:
+        """PETS training loss on z-scored data: Gaussian NLL plus the log-variance bound penalty.
+
+        ``sum_e mean_{b,t}((mu - y)^2 exp(-logvar) + logvar) + 0.01 (sum max_logvar - sum min_logvar)``; member
+        ``e`` is trained on row ``e`` of the batch (its own bootstrap sample in :meth:`fit`). Inputs are z-scored
+        with ``input_normalizer``, targets with ``target_normalizer`` (see :meth:`forward_normalized`).
 
         :param x: z-scored inputs ``E x B x (O + A)``
-        :param target: z-scored deltas ``E x B x O``
+        :param target: z-scored targets (deltas) ``E x B x T``
         :return: scalar loss (NLL averaged over batch and dims, summed over members)
         """
-        mean, logvar = self._forward_normalized(x)
+        mean, logvar = self.forward_normalized(x)
         nll = ((mean - target) ** 2 * th.exp(-logvar) + logvar).mean(dim=(1, 2)).sum()
         return nll + 0.01 * (self.max_logvar.sum() - self.min_logvar.sum())
 
     def loss(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
-        """PETS training loss: ``sum_e mean((mu - y)^2 exp(-logvar) + logvar) + 0.01 (sum max_lv - sum min_lv)``.
+        """PETS training loss (:meth:`loss_normalized`) of transitions in original units.
 
-        Computed on z-scored deltas ``y`` with the current normaliser statistics.
+        Computed on z-scored deltas ``y`` with the current normaliser statistics; for a delta model (``T = O``).
 
         :param obs: observations ``E x B x O``
         :param action: actions ``E x B x A``
         :param next_obs: next observations ``E x B x O``
         :return: scalar loss
         """
+        if self.target_dim != self.obs_dim:
+            raise ValueError(
+                f"loss needs a delta model (target_dim == obs_dim), this one predicts {self.target_dim} targets: "
+                "z-score the inputs and targets and call loss_normalized."
+            )
         target = self.target_normalizer.normalize(next_obs - obs)
-        return self._loss_normalized(self._inputs(obs, action), target)
+        return self.loss_normalized(self._inputs(obs, action), target)
 
     def fit(
         self,
@@ -331,13 +363,15 @@ class ProbabilisticEnsemble(nn.Module):
         """Fit the ensemble on a data set of transitions and choose the elites.
 
         Holds out ``holdout_ratio`` of the data, sets the normaliser statistics from the rest,
-        gives each member its own bootstrap resample, and trains on mini-batches (all members per
-        step). After each epoch the z-scored validation MSE of each member is measured; a member's
-        weights are kept from its best epoch (better by more than ``improvement_threshold``,
-        relative, than its best so far, starting from the weights before this call), and training
-        stops early after ``max_epochs_since_update`` epochs without any member improving. The
+        gives each member its own bootstrap resample, and trains on mini-batches (``E x b`` rows, all
+        members per step) with :func:`~sb3_cdcem.common.models.training.train_minibatches`. After each
+        epoch the z-scored validation MSE of each member is measured; a member's weights are kept from
+        its best epoch (better by more than ``improvement_threshold``, relative, than its best so far,
+        starting from the weights before this call; :class:`~sb3_cdcem.common.models.training.BestWeights`),
+        and training stops early after ``max_epochs_since_update`` epochs without any member improving. The
         ``n_elites`` members with the lowest validation MSE become ``elite_idx``; all members' MSEs
-        are stored in ``member_val_mse``.
+        are stored in ``member_val_mse`` (``E``). The log-variance bounds are shared by the members and
+        stay as trained (they are not reset to the best epoch).
 
         :param obs: observations ``N x O``
         :param action: actions ``N x A``
@@ -378,78 +412,57 @@ class ProbabilisticEnsemble(nn.Module):
                 f"fit needs obs N x {self.obs_dim}, action N x {self.action_dim}, targets N x {self.target_dim}; got "
                 f"{tuple(obs_t.shape)}, {tuple(act_t.shape)}, {tuple(targets_t.shape)}."
             )
-        if epochs < 1 or batch_size < 1:
-            raise ValueError(f"epochs and batch_size must be >= 1, got {epochs}, {batch_size}.")
-        if not 0.0 <= holdout_ratio < 1.0:
-            raise ValueError(f"holdout_ratio must be in [0, 1), got {holdout_ratio}.")
-        if n < 2:
-            raise ValueError(f"fit needs at least 2 transitions, got {n}. Collect more data first.")
-        n_val = min(max(int(round(n * holdout_ratio)), 1 if holdout_ratio > 0 else 0), n - 1)
-        rdev = _rand_device(generator, device)
-        perm = th.randperm(n, generator=generator, device=rdev).to(device)
-        train_idx, val_idx = perm[n_val:], perm[:n_val]
-        inputs, deltas = th.cat([obs_t, act_t], dim=-1), targets_t
+        check_int("epochs", epochs, minimum=1)
+        check_int("batch_size", batch_size, minimum=1)
+        train_idx, val_idx = holdout_split(n, holdout_ratio, generator, device, what="transitions")
+        inputs = th.cat([obs_t, act_t], dim=-1)
         self.input_normalizer.update(inputs[train_idx])
-        self.target_normalizer.update(deltas[train_idx])
+        self.target_normalizer.update(targets_t[train_idx])
         with th.no_grad():
-            x_all, y_all = self.input_normalizer.normalize(inputs), self.target_normalizer.normalize(deltas)
-        x_train, y_train = x_all[train_idx], y_all[train_idx]
-        x_val, y_val = (x_all[val_idx], y_all[val_idx]) if n_val > 0 else (x_train, y_train)
-        n_train, ens = x_train.shape[0], self.ensemble_size
-        bootstrap = th.randint(n_train, (ens, n_train), generator=generator, device=rdev).to(device)
+            x_all, y_all = self.input_normalizer.normalize(inputs), self.target_normalizer.normalize(targets_t)
+        x_train, y_train = x_all[train_idx], y_all[train_idx]  # n x (O + A), n x T
+        x_val, y_val = x_all[val_idx], y_all[val_idx]  # V x (O + A), V x T (the training rows without hold-out)
+        bootstrap = bootstrap_rows(x_train.shape[0], self.ensemble_size, generator, device)  # E x n
 
-        member_params = [p for p in self.parameters() if p.ndim == 3 and p.shape[0] == ens]
-        best_params = [p.detach().clone() for p in member_params]
-        with th.no_grad():  # the current weights are the baseline: training must beat them to replace them
-            best_mse = self._member_mse(x_val, y_val)
-        epochs_since_update, train_loss, epochs_run = 0, float("nan"), 0
+        # The members' own weights (E x ...) are kept per member from its best epoch; the shared
+        # log-variance bounds are not (they stay as trained).
+        best = BestWeights(
+            [p for p in self.parameters() if p.ndim == 3 and p.shape[0] == self.ensemble_size],
+            lambda: self._member_mse(x_val, y_val),
+            improvement_threshold,
+            max_epochs_since_update,
+        )
         self.train()
-        for _ in range(epochs):
-            order = th.argsort(th.rand(ens, n_train, generator=generator, device=rdev), dim=1).to(device)
-            shuffled = th.gather(bootstrap, 1, order)
-            total, n_batches = th.zeros((), device=device), 0
-            for start in range(0, n_train, batch_size):
-                batch = shuffled[:, start : start + batch_size]  # E x b
-                loss = self._loss_normalized(x_train[batch], y_train[batch])
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-                total, n_batches = total + loss.detach(), n_batches + 1
-            train_loss, epochs_run = float(total / n_batches), epochs_run + 1
-            with th.no_grad():
-                mse = self._member_mse(x_val, y_val)
-                improved = (best_mse - mse) > improvement_threshold * best_mse  # False for a NaN mse
-                improved |= ~th.isfinite(best_mse) & th.isfinite(mse)
-                for best, param in zip(best_params, member_params):
-                    best.copy_(th.where(improved.view(-1, *([1] * (param.ndim - 1))), param, best))
-                best_mse = th.where(improved, mse, best_mse)
-            epochs_since_update = 0 if bool(improved.any()) else epochs_since_update + 1
-            if max_epochs_since_update is not None and epochs_since_update >= max_epochs_since_update:
-                break
+        result = train_minibatches(
+            lambda rows: self.loss_normalized(x_train[rows], y_train[rows]),  # rows: E x b
+            lambda: member_batches(bootstrap, batch_size, generator),
+            optimizer,
+            epochs,
+            after_epoch=best,
+        )
+        best.restore()
         with th.no_grad():
-            for best, param in zip(best_params, member_params):
-                param.copy_(best)
-            self.member_val_mse.copy_(best_mse)
-            self.elite_idx.copy_(th.sort(th.argsort(best_mse)[: self.n_elites]).values)
+            self.member_val_mse.copy_(best.best_score)
+            self.elite_idx.copy_(th.sort(th.argsort(best.best_score)[: self.n_elites]).values)
         self.eval()
         return {
-            "train_loss": train_loss,
-            "val_mse": float(best_mse[self.elite_idx].mean()),
-            "epochs": float(epochs_run),
+            "train_loss": result.train_loss,
+            "val_mse": float(best.best_score[self.elite_idx].mean()),
+            "epochs": float(result.epochs),
         }
 
     def _member_mse(self, x: th.Tensor, target: th.Tensor, chunk: int = 65536) -> th.Tensor:
-        """Z-scored MSE of every member's mean on a shared data set.
+        """Z-scored MSE of every member's mean on a shared data set (in chunks of rows).
 
         :param x: z-scored inputs ``N x (O + A)``
-        :param target: z-scored deltas ``N x O``
+        :param target: z-scored targets (deltas) ``N x T``
         :param chunk: rows evaluated at once
         :return: per-member MSE ``E``
         """
         sq = th.zeros(self.ensemble_size, device=x.device)
         for start in range(0, x.shape[0], chunk):
             xb = x[start : start + chunk].unsqueeze(0).expand(self.ensemble_size, -1, -1)
-            mean, _ = self._forward_normalized(xb)
+            mean, _ = self.forward_normalized(xb)
             sq = sq + ((mean - target[start : start + chunk]) ** 2).sum(dim=(1, 2))
         return sq / (x.shape[0] * self.target_dim)
 
@@ -465,7 +478,7 @@ class ProbabilisticEnsemble(nn.Module):
         :param x: z-scored inputs ``M x D``
         :param group: group of each row, ``M`` (LongTensor, values in ``[0, G)``)
         :param members: member index of each group, ``G`` (None: group ``g`` is member ``g``, ``G = E``)
-        :return: z-scored delta mean and log-variance, each ``M x O``
+        :return: z-scored target (delta) mean and log-variance, each ``M x T``
         """
         n_groups, m = (self.ensemble_size if members is None else members.shape[0]), x.shape[0]
         counts = th.bincount(group, minlength=n_groups)
@@ -473,7 +486,7 @@ class ProbabilisticEnsemble(nn.Module):
         sorted_group = group[order]
         rank = th.arange(m, device=x.device) - (th.cumsum(counts, 0) - counts)[sorted_group]
         padded = x.new_zeros(n_groups, int(counts.max()), x.shape[1]).index_put((sorted_group, rank), x[order])
-        mean, logvar = self._forward_normalized(padded, members)
+        mean, logvar = self.forward_normalized(padded, members)
         inverse = th.empty_like(order)
         inverse[order] = th.arange(m, device=x.device)
         return mean[sorted_group, rank][inverse], logvar[sorted_group, rank][inverse]
@@ -531,7 +544,7 @@ class ProbabilisticEnsemble(nn.Module):
             else self._inputs(obs, action)
         # With every member an elite, the order of elites only relabels particles: skip the weight gather.
         elites = None if n_el == self.ensemble_size else self.elite_idx
-        rdev = _rand_device(generator, obs.device)
+        rdev = rand_device(generator, obs.device)
         if propagation == "tsinf":
             if member_idx is None:
                 if m % n_el != 0:
@@ -566,7 +579,7 @@ class ProbabilisticEnsemble(nn.Module):
                 group = th.randint(n_el, (m,), generator=generator, device=rdev).to(x.device)
                 mean, logvar = self._forward_grouped(x, group, elites)
         elif propagation == "expectation":
-            means, logvars = self._forward_normalized(x.unsqueeze(0).expand(n_el, -1, -1), elites)
+            means, logvars = self.forward_normalized(x.unsqueeze(0).expand(n_el, -1, -1), elites)
             mean, logvar = means.mean(dim=0), th.logsumexp(logvars, dim=0) - math.log(n_el)
         else:
             raise ValueError(f"Unknown propagation {propagation!r}; use one of {PROPAGATIONS}.")
@@ -582,8 +595,16 @@ class ProbabilisticEnsemble(nn.Module):
         deterministic: bool,
         noise: th.Tensor | None,
     ) -> th.Tensor:
-        """``obs + mean + std * eps`` (``obs + mean`` when deterministic; ``obs=None``: no ``obs``); all ``M x T``, or
-        ``noise`` ``P x 1 x T``."""
+        """Sample ``obs + mean + std * eps`` (``obs + mean`` when deterministic).
+
+        :param obs: observations ``M x T`` to add the sample to (a delta model), or ``None`` (return the target)
+        :param mean: predicted means ``M x T``
+        :param std: predicted standard deviations ``M x T``
+        :param generator: random generator for ``eps`` (when ``noise`` is ``None``)
+        :param deterministic: return ``obs + mean`` without noise
+        :param noise: ``eps`` given: ``M x T``, or ``P x 1 x T`` shared by each block of ``M / P`` consecutive rows
+        :return: the samples ``M x T``
+        """
         centre = mean if obs is None else obs + mean
         if deterministic:
             return centre
@@ -593,6 +614,6 @@ class ProbabilisticEnsemble(nn.Module):
             return out.reshape(m, o)
         if noise is None:
             noise = th.randn(
-                mean.shape, generator=generator, device=_rand_device(generator, mean.device), dtype=mean.dtype
+                mean.shape, generator=generator, device=rand_device(generator, mean.device), dtype=mean.dtype
             ).to(mean.device)
         return th.addcmul(centre, std, noise)

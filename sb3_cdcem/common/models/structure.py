@@ -95,10 +95,11 @@ class StructuredDynamics(nn.Module):
 
     @property
     def n_elites(self) -> int:
+        """Number of elite members the ensemble predicts with."""
         return self.model.n_elites
 
     def fold_weights(self) -> FoldedWeights:
-        """The ensemble's :meth:`ProbabilisticEnsemble.fold_weights`."""
+        """The ensemble's :meth:`ProbabilisticEnsemble.fold_weights` (shapes over ``F`` features and ``T`` targets)."""
         return self.model.fold_weights()
 
     def fit(
@@ -111,7 +112,7 @@ class StructuredDynamics(nn.Module):
         optimizer: th.optim.Optimizer,
         **kwargs,
     ) -> dict[str, float]:
-        """Fit the ensemble on ``features(obs)``, ``action`` -> ``targets(obs, next_obs)``.
+        """Fit the ensemble on ``features(obs)`` (``N x F``), ``action`` -> ``targets(obs, next_obs)`` (``N x T``).
 
         :param obs: observations ``N x O``
         :param action: actions ``N x A``
