@@ -18,7 +18,10 @@ A third table gives the remedy the MPC agents now use by default: with the env's
 robot's motion (sensor changes, robot-frame displacement, yaw change) from its sensors and the action, and
 the goal vector follows exactly.
 
-Run: ``python benchmarks/point_goal_model_check.py [--no-diagnosis]``
+Run: ``python benchmarks/point_goal_model_check.py [--no-diagnosis] [--sizes 200 1000 3000] [--epochs 50]
+[--diagnosis-steps 3000]`` (a quick check: ``--sizes 200 --epochs 5 --diagnosis-steps 100``). Public API only:
+the diagnosis trains on z-scored data with :meth:`ProbabilisticEnsemble.forward_normalized` and
+:meth:`ProbabilisticEnsemble.loss_normalized`.
 """
 
 from __future__ import annotations
@@ -90,10 +93,10 @@ def diagnosis(env: gym.Env, rng: np.random.Generator, steps: int = 3000) -> None
             for _ in range(steps):
                 idx = th.randint(len(x), (5, 64), generator=g)
                 if loss_name == "MSE":
-                    mean, _ = model._forward_normalized(x[idx])
+                    mean, _ = model.forward_normalized(x[idx])
                     loss = ((mean - y[idx]) ** 2).mean()
                 else:
-                    loss = model._loss_normalized(x[idx], y[idx])
+                    loss = model.loss_normalized(x[idx], y[idx])
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
@@ -106,7 +109,7 @@ def diagnosis(env: gym.Env, rng: np.random.Generator, steps: int = 3000) -> None
 
 
 def structured(env: gym.Env, rng: np.random.Generator, test_obs: th.Tensor, test_act: th.Tensor,
-               test_next: th.Tensor) -> None:
+               test_next: th.Tensor, sizes: tuple[int, ...] = (200, 1000, 3000), epochs: int = 50) -> None:
     """Print the table of the structured ensemble (the agents' default in coordinates mode)."""
     structure = env.unwrapped.model_structure
     goal = env.unwrapped.obs_slices["goal"]
@@ -116,10 +119,10 @@ def structured(env: gym.Env, rng: np.random.Generator, test_obs: th.Tensor, test
     print("|---:|---:|---:|---:|---:|")
     true_t = structure.targets(test_obs, test_next)
     f = structure.feature_dim
-    for n in (200, 1000, 3000):
+    for n in sizes:
         obs, act, nxt = collect(env, n, 1, rng)
         model = StructuredDynamics(structure, obs.shape[1], 2, ensemble_size=5, n_elites=5)
-        model.fit(obs, act, nxt, epochs=50, batch_size=256, optimizer=th.optim.Adam(model.parameters(), lr=1e-3),
+        model.fit(obs, act, nxt, epochs=epochs, batch_size=256, optimizer=th.optim.Adam(model.parameters(), lr=1e-3),
                   generator=th.Generator().manual_seed(0))
         with th.no_grad():
             mean, _ = model.model(structure.features(test_obs), test_act)
@@ -136,7 +139,11 @@ def structured(env: gym.Env, rng: np.random.Generator, test_obs: th.Tensor, test
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--no-diagnosis", action="store_true", help="skip the kinematics table (~3 min)")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[200, 1000, 3000], help="random agent steps to fit on")
+    parser.add_argument("--epochs", type=int, default=50, help="epochs of each fit")
+    parser.add_argument("--diagnosis-steps", type=int, default=3000, help="gradient steps of each diagnosis model")
     args = parser.parse_args()
+    sizes = tuple(args.sizes)
     env = ActionRepeat(gym.make("SafePointGoal1-v0", obs_mode="coordinates"), 5)
     rng = np.random.default_rng(0)
     goal = env.unwrapped.obs_slices["goal"]
@@ -144,11 +151,11 @@ def main() -> None:
     print("| random agent steps | val MSE (z-scored) | goal-vector change rel. MSE "
           "| corr(predicted, true distance change) |")
     print("|---:|---:|---:|---:|")
-    for n in (200, 1000, 3000):
+    for n in sizes:
         obs, act, nxt = collect(env, n, 1, rng)
         model = ProbabilisticEnsemble(obs.shape[1], 2, ensemble_size=5, n_elites=5)
-        info = model.fit(obs, act, nxt, epochs=50, batch_size=256, optimizer=th.optim.Adam(model.parameters(), lr=1e-3),
-                         generator=th.Generator().manual_seed(0))
+        info = model.fit(obs, act, nxt, epochs=args.epochs, batch_size=256,
+                         optimizer=th.optim.Adam(model.parameters(), lr=1e-3), generator=th.Generator().manual_seed(0))
         with th.no_grad():
             mean, _ = model(test_obs, test_act)
         pred = test_obs + mean.mean(0)
@@ -157,9 +164,9 @@ def main() -> None:
         d0, d_true, d_pred = (x[:, goal].norm(dim=-1) for x in (test_obs, test_next, pred))
         corr = np.corrcoef((d_pred - d0).numpy(), (d_true - d0).numpy())[0, 1]
         print(f"| {n} | {info['val_mse']:.3f} | {rel:.3f} | {corr:.3f} |")
-    structured(env, rng, test_obs, test_act, test_next)
+    structured(env, rng, test_obs, test_act, test_next, sizes, args.epochs)
     if not args.no_diagnosis:
-        diagnosis(env, rng)
+        diagnosis(env, rng, args.diagnosis_steps)
 
 
 if __name__ == "__main__":
