@@ -101,6 +101,10 @@ def test_bad_fit_input() -> None:
         model.fit(np.zeros((10, 2)), np.zeros(10), 1, 4, opt)
     with pytest.raises(ValueError, match="at least 2"):
         model.fit(np.zeros((1, 3)), np.zeros(1), 1, 4, opt)
+    with pytest.raises(ValueError, match="batch_size"):
+        model.fit(np.zeros((10, 3)), np.zeros(10), 1, 0, opt)
+    with pytest.raises(ValueError, match="holdout_ratio"):
+        model.fit(np.zeros((10, 3)), np.zeros(10), 1, 4, opt, holdout_ratio=1.0)
     rmodel = RewardModel(2, 1)
     with pytest.raises(ValueError, match="RewardModel.fit"):
         rmodel.fit(np.zeros((10, 2)), np.zeros((10, 2)), np.zeros((10, 2)), np.zeros(10), 1, 4,
