@@ -44,7 +44,6 @@ def test_public_layout_imports() -> None:
     import sb3_cdcem.envs.building
     import sb3_cdcem.envs.point_goal
     import sb3_cdcem.zoo  # noqa: F401
-
     from sb3_cdcem.envs.building import BuildingEnv, NSUController
     from sb3_cdcem.envs.point_goal import PointGoalEnv, PointGoalStructure
 
