@@ -6,7 +6,7 @@ import pytest
 import torch as th
 
 from sb3_cdcem.common.models.ensemble import ProbabilisticEnsemble
-from sb3_cdcem.common.planning.rollout import model_rollout
+from sb3_cdcem.common.planning.rollout import aggregate_cost, model_rollout
 
 OBS, ACT, ENS = 2, 1, 3
 
@@ -156,3 +156,82 @@ def test_bad_arguments() -> None:
         model_rollout(model, obs0, actions, reward_fn, cost_fn, cost_aggregation="sum")
     with pytest.raises(ValueError, match="n_particles"):
         model_rollout(model, obs0, actions, reward_fn, cost_fn, n_particles=0)
+
+
+def _noise_ensemble() -> ProbabilisticEnsemble:
+    """An ensemble whose members all predict delta = sigma * noise (no dependence on state or action)."""
+    model, _ = _linear_ensemble(logvar=-1.0)
+    with th.no_grad():
+        for e in range(1, ENS):
+            model.output.weight[e] = model.output.weight[0]
+            model.output.bias[e] = model.output.bias[0]
+        model.output.weight.zero_()
+    return model
+
+
+def _particle_costs(model: ProbabilisticEnsemble, obs0: th.Tensor, actions: th.Tensor, noise: th.Tensor) -> th.Tensor:
+    """The cost of every particle ``P x B x N``, each from its own one-particle rollout (the reference)."""
+    return th.stack([
+        model_rollout(model, obs0, actions, reward_fn, cost_fn, n_particles=1, propagation="tsinf",
+                      noise=noise[:, p:p + 1])[1]
+        for p in range(noise.shape[1])  # one rollout per particle: the reference, not library code
+    ])
+
+
+def _linear_quantile(x: th.Tensor, q: float) -> th.Tensor:
+    """Linear interpolation between order statistics over the first dim, written out."""
+    s = x.sort(dim=0).values
+    r = (x.shape[0] - 1) * q
+    lo, hi = int(r), min(int(r) + 1, x.shape[0] - 1)
+    return s[lo] + (r - lo) * (s[hi] - s[lo])
+
+
+@pytest.mark.parametrize("q", [0.9, 0.5, 0.25])
+def test_quantile_and_mean_std_aggregation_on_known_particle_costs(q: float) -> None:
+    model = _noise_ensemble()
+    g = th.Generator().manual_seed(5)
+    b, n, h, p = 2, 4, 3, 7
+    obs0 = th.randn(b, OBS, generator=g)
+    actions = th.rand(b, n, h, ACT, generator=g) * 2 - 1
+    noise = th.randn(h, p, 1, OBS, generator=g)
+    per_particle = _particle_costs(model, obs0, actions, noise)  # P x B x N
+    assert per_particle.std(dim=0).min() > 1e-3  # the particles really differ
+
+    def planned(aggregation: str, **kw: float) -> th.Tensor:
+        return model_rollout(model, obs0, actions, reward_fn, cost_fn, n_particles=p, propagation="tsinf",
+                             noise=noise, cost_aggregation=aggregation, **kw)[1]
+
+    th.testing.assert_close(planned("mean"), per_particle.mean(dim=0))
+    th.testing.assert_close(planned("quantile", cost_quantile=q), _linear_quantile(per_particle, q))
+    th.testing.assert_close(planned("quantile", cost_quantile=1.0), planned("max"))
+    th.testing.assert_close(planned("max"), per_particle.amax(dim=0))
+    expected = per_particle.mean(dim=0) + 1.5 * per_particle.std(dim=0, unbiased=False)
+    th.testing.assert_close(planned("mean_std", cost_std_weight=1.5), expected)
+    th.testing.assert_close(planned("mean_std", cost_std_weight=0.0), planned("mean"))
+    # An upper quantile lies between the mean (here) and the worst case.
+    upper = planned("quantile", cost_quantile=0.9)
+    assert (upper <= planned("max") + 1e-6).all() and (upper >= _linear_quantile(per_particle, 0.5) - 1e-6).all()
+
+
+def test_aggregation_known_values_and_finite_gradients() -> None:
+    costs = th.tensor([[0.0, 2.0], [1.0, 2.0], [2.0, 2.0], [3.0, 2.0], [4.0, 2.0]], requires_grad=True)  # P=5 x 2
+    assert aggregate_cost(costs, "quantile", cost_quantile=0.9).tolist() == pytest.approx([3.6, 2.0])
+    assert aggregate_cost(costs, "mean_std", cost_std_weight=1.0).tolist() == pytest.approx([2.0 + 2.0**0.5, 2.0])
+    aggregate_cost(costs, "mean_std").sum().backward()  # the second column has no spread: sqrt'(0) must not leak
+    assert costs.grad is not None and th.isfinite(costs.grad).all()
+    th.testing.assert_close(costs.grad[:, 1], th.full((5,), 0.2))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(cost_aggregation="quantile", cost_quantile=0.0), "cost_quantile"),
+        (dict(cost_aggregation="quantile", cost_quantile=1.5), "cost_quantile"),
+        (dict(cost_aggregation="mean_std", cost_std_weight=-1.0), "cost_std_weight"),
+        (dict(cost_aggregation="median"), "cost_aggregation"),
+    ],
+)
+def test_bad_cost_aggregation_settings(kwargs: dict, match: str) -> None:
+    model, _ = _linear_ensemble()
+    with pytest.raises(ValueError, match=match):
+        model_rollout(model, th.zeros(1, OBS), th.zeros(1, 2, 3, ACT), reward_fn, cost_fn, **kwargs)

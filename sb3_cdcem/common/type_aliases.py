@@ -22,12 +22,18 @@ ConstraintMode = Literal["none", "soft", "hard"]
 """How the planner treats the planned cost: ignore it, CDCEM's opinion pool, or the CCE / RCE elite rule."""
 CONSTRAINT_MODES: tuple[str, ...] = get_args(ConstraintMode)
 
+FeasibilityOpinion = Literal["paper", "ranked"]
+"""CDCEM's feasibility opinion: the paper's soft top-k of the negated violation, or the soft CCE ranking
+(feasible samples by return above infeasible ones by violation)."""
+FEASIBILITY_OPINIONS: tuple[str, ...] = get_args(FeasibilityOpinion)
+
 Propagation = Literal["ts1", "tsinf", "expectation"]
 """PETS trajectory sampling: a new member per step, one member per particle, or the members' mean."""
 PROPAGATIONS: tuple[str, ...] = get_args(Propagation)
 
-CostAggregation = Literal["mean", "max"]
-"""How a planned trajectory's cost is read off its particles: the mean, or the worst case (RCE)."""
+CostAggregation = Literal["mean", "max", "quantile", "mean_std"]
+"""How a planned trajectory's cost is read off its particles: the mean, the worst case (RCE), an upper quantile
+(``cost_quantile``), or the mean plus ``cost_std_weight`` standard deviations (a disagreement margin)."""
 COST_AGGREGATIONS: tuple[str, ...] = get_args(CostAggregation)
 
 WarmStart = Literal["shift", "keep", "none"]

@@ -5,6 +5,19 @@ particles per sequence, the ``M = P * B * N`` particles are stacked particle-maj
 ``m = p * (B * N) + b * N + n``. With ``"tsinf"`` propagation particle ``p`` keeps elite
 ``p // (P / n_elites)`` when ``P`` is a multiple of ``n_elites`` (equal contiguous blocks, the
 fast path of :meth:`ProbabilisticEnsemble.step`), else elite ``p % n_elites``.
+
+The planned cost of one action sequence is read off its ``P`` particle costs ``C_1..C_P`` (each the sum of the
+per-step costs along one particle) by ``cost_aggregation``:
+
+* ``"mean"``: ``mean_p C_p`` (the expected cost under the model);
+* ``"max"``: ``max_p C_p`` (the worst particle, RCE's rule);
+* ``"quantile"``: the upper ``cost_quantile``-quantile of the particle costs, linearly interpolated between
+  order statistics (``torch.quantile``'s default): with ``C_(0) <= ... <= C_(P-1)`` sorted and
+  ``r = (P - 1) q``, it is ``C_(floor r) + (r - floor r) (C_(ceil r) - C_(floor r))``; ``q = 1`` is ``"max"``,
+  ``q = 0.5`` the median;
+* ``"mean_std"``: ``mean_p C_p + cost_std_weight * std_p C_p`` (population std over the particles), a margin
+  for the spread of the particles: under ``"tsinf"`` each particle keeps one ensemble member, so the spread
+  measures the members' disagreement plus the transition noise.
 """
 
 from __future__ import annotations
@@ -14,8 +27,53 @@ import torch as th
 from sb3_cdcem.common.models.ensemble import ProbabilisticEnsemble
 from sb3_cdcem.common.models.structure import StructuredDynamics
 from sb3_cdcem.common.type_aliases import COST_AGGREGATIONS, PROPAGATIONS, TransitionFn
+from sb3_cdcem.common.validation import check_float
 
-"""``fn(obs: ... x O, action: ... x A, next_obs: ... x O) -> ...`` on torch tensors."""
+
+def check_cost_aggregation(cost_aggregation: str, cost_quantile: float, cost_std_weight: float) -> tuple[float, float]:
+    """Raise a ``ValueError`` naming a wrong cost-aggregation setting; return ``(cost_quantile, cost_std_weight)``.
+
+    :param cost_aggregation: one of ``COST_AGGREGATIONS``
+    :param cost_quantile: the quantile of ``"quantile"``, in ``(0, 1]``
+    :param cost_std_weight: the std weight of ``"mean_std"``, ``>= 0``
+    :return: the quantile and the std weight as floats
+    """
+    if cost_aggregation not in COST_AGGREGATIONS:
+        raise ValueError(f"Unknown cost_aggregation {cost_aggregation!r}; use one of {COST_AGGREGATIONS}.")
+    q = check_float("cost_quantile", cost_quantile, 0.0, 1.0, min_inclusive=False,
+                    fix="Use an upper quantile such as 0.9 (1.0 is the worst particle, as cost_aggregation='max').")
+    beta = check_float("cost_std_weight", cost_std_weight, minimum=0.0,
+                       fix="Use the number of particle standard deviations added to the mean cost, e.g. 1.0.")
+    return q, beta
+
+
+def aggregate_cost(
+    particle_costs: th.Tensor,
+    cost_aggregation: str = "mean",
+    cost_quantile: float = 0.9,
+    cost_std_weight: float = 1.0,
+) -> th.Tensor:
+    """The planned cost of each action sequence from its particles' costs (see the module docstring).
+
+    :param particle_costs: costs ``P x ...`` (particles first), e.g. ``P x B x N``
+    :param cost_aggregation: ``"mean"``, ``"max"``, ``"quantile"`` or ``"mean_std"``
+    :param cost_quantile: the quantile ``q`` in ``(0, 1]`` of ``"quantile"``
+    :param cost_std_weight: the weight ``beta >= 0`` of the particles' std in ``"mean_std"``
+    :return: planned costs ``...`` (e.g. ``B x N``), differentiable (finite gradients also where every particle
+        has the same cost)
+    """
+    q, beta = check_cost_aggregation(cost_aggregation, cost_quantile, cost_std_weight)
+    if cost_aggregation == "mean":
+        return particle_costs.mean(dim=0)
+    if cost_aggregation == "max":
+        return particle_costs.amax(dim=0)
+    if cost_aggregation == "quantile":
+        return th.quantile(particle_costs, q, dim=0)
+    mean = particle_costs.mean(dim=0)
+    var = (particle_costs - mean).pow(2).mean(dim=0)
+    spread = var > 0
+    std = th.where(spread, th.where(spread, var, th.ones_like(var)).sqrt(), th.zeros_like(var))  # sqrt'(0) is inf
+    return mean + beta * std
 
 
 
@@ -29,6 +87,8 @@ def model_rollout(
     n_particles: int | None = None,
     propagation: str = "tsinf",
     cost_aggregation: str = "mean",
+    cost_quantile: float = 0.9,
+    cost_std_weight: float = 1.0,
     generator: th.Generator | None = None,
     deterministic: bool = False,
     noise: th.Tensor | None = None,
@@ -48,7 +108,11 @@ def model_rollout(
     :param gamma: discount of the planned return (the cost is not discounted)
     :param n_particles: particles ``P`` per action sequence (default: ``dynamics.n_elites``)
     :param propagation: ``"tsinf"``, ``"ts1"`` or ``"expectation"`` (see :meth:`ProbabilisticEnsemble.step`)
-    :param cost_aggregation: ``"mean"`` over particles, or ``"max"`` (worst particle, the RCE rule)
+    :param cost_aggregation: ``"mean"`` over particles, ``"max"`` (worst particle, the RCE rule), ``"quantile"``
+        (the upper ``cost_quantile``-quantile of the particles) or ``"mean_std"`` (mean plus ``cost_std_weight``
+        stds of the particles); see the module docstring
+    :param cost_quantile: the quantile ``q`` in ``(0, 1]`` of ``"quantile"`` (1.0 equals ``"max"``)
+    :param cost_std_weight: the weight ``beta >= 0`` of the particles' std in ``"mean_std"``
     :param generator: random generator for member choice and noise
     :param deterministic: propagate the predicted means without noise
     :param noise: standard normal noise of the transitions, to reuse the same draws across calls (common
@@ -57,7 +121,7 @@ def model_rollout(
         across candidates too); ``T`` is ``dynamics.target_dim`` (``O`` for a delta model); drawn from
         ``generator`` when None
     :return: planned return ``sum_t gamma^t r_t`` averaged over particles, ``B x N``; and planned cost
-        ``sum_t c_t`` averaged (``"mean"``) or maximised (``"max"``) over particles, ``B x N``
+        ``sum_t c_t`` aggregated over particles by ``cost_aggregation``, ``B x N``
     """
     if obs0.ndim != 2 or actions.ndim != 4 or actions.shape[0] != obs0.shape[0]:
         raise ValueError(
@@ -71,8 +135,7 @@ def model_rollout(
         )
     if propagation not in PROPAGATIONS:
         raise ValueError(f"Unknown propagation {propagation!r}; use one of {PROPAGATIONS}.")
-    if cost_aggregation not in COST_AGGREGATIONS:
-        raise ValueError(f"Unknown cost_aggregation {cost_aggregation!r}; use one of {COST_AGGREGATIONS}.")
+    check_cost_aggregation(cost_aggregation, cost_quantile, cost_std_weight)
     n_el = dynamics.n_elites
     n_part = n_el if n_particles is None else int(n_particles)
     if n_part < 1:
@@ -104,5 +167,4 @@ def model_rollout(
         ret = ret + discount * reward_fn(state, act, next_state).reshape(n_part, b, n)
         cost = cost + cost_fn(state, act, next_state).reshape(n_part, b, n)
         state, discount = next_state, discount * gamma
-    planned_cost = cost.mean(dim=0) if cost_aggregation == "mean" else cost.amax(dim=0)
-    return ret.mean(dim=0), planned_cost
+    return ret.mean(dim=0), aggregate_cost(cost, cost_aggregation, cost_quantile, cost_std_weight)
