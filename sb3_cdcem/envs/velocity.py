@@ -8,6 +8,7 @@ the forward speed ``x_velocity`` for HalfCheetah, Hopper, Swimmer and Walker2d, 
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any
 
 import gymnasium
@@ -99,13 +100,19 @@ def robot_name(base_id: str) -> str:
 def make_velocity_env(base_id: str, render_mode: str | None = None, **kwargs: Any) -> gymnasium.Env:
     """Make a gymnasium MuJoCo env with Safety-Gymnasium's velocity cost.
 
-    :param base_id: gymnasium id of the robot, e.g. ``"HalfCheetah-v5"``
+    The ``v4`` robots (``"HalfCheetah-v4"``, ...) are the ones Safety-Gymnasium's velocity tasks are built on
+    (the ids ``sb3_cdcem/Safety*Velocity-v1``); gymnasium's warning that v4 is out of date is silenced for them.
+
+    :param base_id: gymnasium id of the robot, e.g. ``"HalfCheetah-v5"`` or ``"HalfCheetah-v4"``
     :param render_mode: passed to :func:`gymnasium.make`
     :param kwargs: more keyword arguments of :func:`gymnasium.make` (e.g. ``max_episode_steps``) or of the env
     :return: the env wrapped in :class:`VelocityCostWrapper` (its time limit is gymnasium's, 1000 steps)
     """
     name = robot_name(base_id)
-    env = gymnasium.make(base_id, render_mode=render_mode, **kwargs)
+    with warnings.catch_warnings():
+        if base_id.endswith("-v4"):  # chosen on purpose: Safety-Gymnasium's velocity tasks use the v4 robots
+            warnings.filterwarnings("ignore", message=".*is out of date", category=DeprecationWarning)
+        env = gymnasium.make(base_id, render_mode=render_mode, **kwargs)
     return VelocityCostWrapper(env, VELOCITY_THRESHOLDS[name], planar=name in PLANAR_ROBOTS)
 
 
