@@ -201,3 +201,44 @@ def test_action_repeat_sums_rewards_and_costs_and_stops_at_truncation() -> None:
     assert hasattr(env.unwrapped, "torch_reward")
     with pytest.raises(ValueError, match="repeat"):
         ActionRepeat(base, repeat=0)
+
+
+class CostlessEnv(gymnasium.Env):
+    """A 1-D env whose info has no cost (``cost_every`` > 0: a cost only every ``cost_every``-th step)."""
+
+    def __init__(self, cost_every: int = 0) -> None:
+        self.observation_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.cost_every = cost_every
+        self.t = 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action: np.ndarray):
+        self.t += 1
+        info: dict[str, Any] = {"t": self.t}
+        if self.cost_every and self.t % self.cost_every == 0:
+            info["cost"] = 1.0
+        return np.zeros(1, np.float32), 1.0, False, False, info
+
+
+def test_action_repeat_leaves_a_missing_cost_missing() -> None:
+    from sb3_cdcem.envs.wrappers import ActionRepeat
+
+    env = ActionRepeat(CostlessEnv(), repeat=3)
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(np.zeros(1, np.float32))
+    assert reward == 3.0 and info["repeated_steps"] == 3
+    assert "cost" not in info  # not a made-up 0.0
+    with pytest.raises(ValueError, match=r"no info\['cost'\]"):  # so the algorithms' missing-cost error fires
+        costs_from_infos([info])
+    partial = ActionRepeat(CostlessEnv(cost_every=2), repeat=3)
+    partial.reset(seed=0)
+    with pytest.raises(ValueError, match="1 of the 3 repeated steps"):
+        partial.step(np.zeros(1, np.float32))
+    every = ActionRepeat(CostlessEnv(cost_every=1), repeat=3)
+    every.reset(seed=0)
+    assert every.step(np.zeros(1, np.float32))[4]["cost"] == 3.0

@@ -23,7 +23,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from sb3_cdcem.common.cost_signal import COST_KEY
+from sb3_cdcem.common.cost_signal import COST_KEY, cost_from_info
 
 _FIX_HINT = (
     "SafetyGymnasiumAdapter is for envs whose step returns (obs, reward, cost, terminated, truncated, info); "
@@ -194,11 +194,14 @@ class ActionRepeat(gymnasium.Wrapper):
     steps ahead, and the dynamics model learns the effect of an action over ``repeat`` steps (OmniSafe's
     PETS-family agents use 5 on Safety-Gymnasium). The repetition stops at termination or truncation;
     the info of the last inner step is returned, with ``"cost"`` the sum and ``"repeated_steps"`` the count.
+    A missing cost stays missing: over an env whose steps give no ``info["cost"]`` the returned info has no
+    ``"cost"`` either (so the algorithms' missing-cost error still names the fix), and a macro step where
+    only some inner steps give one raises a ``ValueError``.
     Delegated methods (``torch_reward``, ``torch_cost``) then score one macro step from its first and last
     observations: exact for a telescoping reward such as Point-Goal's distance decrease, and an indicator
     of ending the macro step inside a hazard for its cost.
 
-    :param env: an env that follows the cost-signal contract
+    :param env: an env that follows the cost-signal contract (or gives no cost at all)
     :param repeat: number of env steps per action (>= 1)
     """
 
@@ -213,17 +216,28 @@ class ActionRepeat(gymnasium.Wrapper):
 
         :param action: action of the env
         :return: last observation, summed reward, terminated, truncated, last info with the summed ``"cost"``
+            (absent when the inner steps give none)
+        :raises ValueError: when some inner steps of the macro step give ``info["cost"]`` and others do not, or a
+            cost is not a finite number
         """
-        total_reward, total_cost, steps = 0.0, 0.0, 0
+        total_reward, steps = 0.0, 0
+        costs: list[float] = []
         while True:
             obs, reward, terminated, truncated, info = self.env.step(action)
             total_reward += float(reward)
-            total_cost += _as_cost(info.get(COST_KEY, 0.0), "info['cost']")
+            if COST_KEY in info:
+                costs.append(cost_from_info(info))
             steps += 1
             if terminated or truncated or steps == self.repeat:
                 break
+        if costs and len(costs) != steps:
+            raise ValueError(
+                f"ActionRepeat: {len(costs)} of the {steps} repeated steps gave info['cost'] and the others did not; "
+                "the env must report the cost on every step (wrap it with CostFunctionWrapper(env, cost_fn))."
+            )
         info = dict(info)
-        info[COST_KEY] = total_cost
+        if costs:
+            info[COST_KEY] = float(sum(costs))
         info["repeated_steps"] = steps
         return obs, total_reward, terminated, truncated, info
 
