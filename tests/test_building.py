@@ -341,3 +341,52 @@ def test_model_structure_rebuilds_real_transitions():
     moved = structure.next_obs(o, bumped) - rebuilt
     assert th.allclose(moved[:, OBS_INDEX["zone_temp"]], th.ones(len(o), 5))
     assert moved[:, others].abs().sum() == pytest.approx(5.0 * len(o), rel=1e-5)
+
+
+def _short_epw(tmp_path, first_row: int, n_rows: int):
+    """An EPW file with ``n_rows`` hourly rows of the Chicago file from row ``first_row`` on."""
+    import gzip
+
+    with gzip.open(resolve_weather("chicago"), "rt", encoding="latin-1") as handle:
+        lines = handle.read().splitlines()
+    path = tmp_path / f"short_{first_row}_{n_rows}.epw"
+    path.write_text("\n".join(lines[:8] + lines[8 + first_row: 8 + first_row + n_rows]) + "\n", encoding="latin-1")
+    return path
+
+
+def test_weather_file_shorter_than_the_episode_is_refused(tmp_path):
+    january = _short_epw(tmp_path, 0, 31 * 24)
+    expected = r"short_0_744\.epw.*744 hourly rows \(31 days.*start=\(7, 1\), episode_days=7"
+    with pytest.raises(ValueError, match=expected):
+        BuildingEnv(weather=str(january), start=(7, 1), episode_days=7)
+    with pytest.raises(ValueError, match=r"744 hourly rows.*random_summer"):
+        BuildingEnv(weather=str(january))
+    with pytest.raises(ValueError, match=r"start=\(1, 28\), episode_days=7.*days 25 to 33"):
+        BuildingEnv(weather=str(january), start=(1, 28), episode_days=7, warmup_days=2)
+    with pytest.raises(ValueError, match=r"days -2 to"):  # the warm-up would run in the file's last days
+        BuildingEnv(weather=str(january), start=(1, 1), episode_days=1, warmup_days=2)
+    env = BuildingEnv(weather=str(january), start=(1, 10), episode_days=1, warmup_days=1)  # inside: fine
+    assert env.reset(seed=0)[1]["day_of_year"] == 9
+    with pytest.raises(ValueError, match=r"744 hourly rows.*options=\{'start': \(3, 1\)\}"):
+        env.reset(options={"start": (3, 1)})
+    july = _short_epw(tmp_path, 181 * 24, 31 * 24)  # a month that does not start on 1 January
+    with pytest.raises(ValueError, match=r"first row is 7/1.*must start on 1 January"):
+        BuildingEnv(weather=str(july), start=(7, 1), episode_days=1, warmup_days=0)
+
+
+@pytest.mark.parametrize("options, match", [
+    ({"day": 3}, r"unknown key\(s\) \['day'\]"),
+    ({"start": (7, 1), "seed": 1}, r"unknown key\(s\) \['seed'\]"),
+    ({"start": "july"}, r"\(month, day\) pair of integers.*'july'"),
+    ({"start": (7,)}, r"\(month, day\) pair of integers"),
+    ({"start": (7.0, 1)}, r"\(month, day\) pair of integers"),
+    ({"start": (13, 1)}, r"month=13"),
+    ([("start", (7, 1))], r"must be a dict or None"),
+])
+def test_reset_options_are_validated(options, match):
+    env = BuildingEnv(episode_days=1, warmup_days=0)
+    with pytest.raises(ValueError, match=match) as info:
+        env.reset(seed=0, options=options)
+    assert "accepted keys: ['start']" in str(info.value)
+    assert env.reset(seed=0, options={})[1]["day_of_year"] == env.reset(seed=0)[1]["day_of_year"]
+    assert env.reset(options={"start": [7, 4]})[1]["day_of_year"] == 184

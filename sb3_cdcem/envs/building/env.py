@@ -22,7 +22,7 @@ from sb3_cdcem.envs.building import schedules
 from sb3_cdcem.envs.building.comfort import pmv, pmv_torch
 from sb3_cdcem.envs.building.structure import BuildingStructure
 from sb3_cdcem.envs.building.thermal import ZONES, BuildingParams, ReducedOrderOffice
-from sb3_cdcem.envs.building.weather import read_epw, resolve_weather
+from sb3_cdcem.envs.building.weather import check_weather_span, read_epw, resolve_weather
 
 N_ZONES = len(ZONES)
 FORECAST_HOURS: tuple[int, ...] = (1, 2, 3)
@@ -144,7 +144,8 @@ class BuildingEnv(gym.Env):
         self.episode_days = int(episode_days)
         self.render_mode = render_mode
         self.params = params or BuildingParams()
-        self.model = _get_model(resolve_weather(weather), self.params)
+        self._weather_path = resolve_weather(weather)
+        self.model = _get_model(self._weather_path, self.params)
         self.steps_per_day = 24 * self.model.steps_per_hour
         self.max_steps = self.episode_days * self.steps_per_day
         if action_mode == "offset":
@@ -161,7 +162,18 @@ class BuildingEnv(gym.Env):
         self._q_off = p.chiller_off_fraction * p.chiller_capacity
         summer = [day_of_year(m, 1) for m in SUMMER_MONTHS] + [day_of_year(10, 1)]
         self._summer_days = np.arange(summer[0], summer[-1])
+        if self._fixed_day is not None:
+            self._check_days(self._fixed_day, self._fixed_day, f"start={tuple(start)}")
+        else:
+            self._check_days(int(self._summer_days[0]), int(self._summer_days[-1]),
+                             "start='random_summer' (any day of May-September)")
         self._reset_state(self._fixed_day if self._fixed_day is not None else int(self._summer_days[0]))
+
+    def _check_days(self, first_start: int, last_start: int, request: str) -> None:
+        """Check that the weather file covers episodes starting on days ``first_start`` to ``last_start``."""
+        check_weather_span(self.model.weather, self._weather_path, first_start - self.warmup_days,
+                           last_start + self.episode_days,
+                           f"{request}, episode_days={self.episode_days}, warmup_days={self.warmup_days}")
 
     # ------------------------------------------------------------------ state
     def _reset_state(self, start_day: int) -> None:
@@ -309,12 +321,14 @@ class BuildingEnv(gym.Env):
         """Start an episode at 00:00 of the start day, after ``warmup_days`` of NSU operation.
 
         :param seed: seed of the random start day
-        :param options: ``{"start": (month, day)}`` overrides the start day of this episode
+        :param options: ``{"start": (month, day)}`` overrides the start day of this episode (the only key)
         :return: observation and info
+        :raises ValueError: when ``options`` is not a dict of the accepted keys with valid values
         """
         super().reset(seed=seed)
-        if options is not None and "start" in options:
-            day = day_of_year(*options["start"])
+        start = self._start_option(options)
+        if start is not None:
+            day = start
         elif self._fixed_day is not None:
             day = self._fixed_day
         else:
@@ -329,6 +343,34 @@ class BuildingEnv(gym.Env):
         self.steps = 0
         hour, wd = self._time_features(self.k)
         return self._obs(), {"day_of_year": day, "hour": hour, "weekday": wd}
+
+    RESET_OPTIONS: tuple[str, ...] = ("start",)
+    """Keys ``reset(options=...)`` accepts."""
+
+    def _start_option(self, options: Any) -> int | None:
+        """The start day of ``reset(options=...)``, None when not given; a ``ValueError`` names a bad option."""
+        accepted = f"accepted keys: {list(self.RESET_OPTIONS)} ('start': a (month, day) pair of integers)"
+        if options is None:
+            return None
+        if not isinstance(options, dict):
+            raise ValueError(f"reset(options=...) must be a dict or None, got {options!r} "
+                             f"({type(options).__name__}); {accepted}.")
+        unknown = sorted(set(options) - set(self.RESET_OPTIONS), key=str)
+        if unknown:
+            raise ValueError(f"reset(options=...) got unknown key(s) {unknown}; {accepted}.")
+        if "start" not in options:
+            return None
+        start = options["start"]
+        if (not isinstance(start, (tuple, list)) or len(start) != 2
+                or not all(isinstance(x, (int, np.integer)) and not isinstance(x, bool) for x in start)):
+            raise ValueError(f"reset(options={{'start': ...}}) must be a (month, day) pair of integers, e.g. (7, 1), "
+                             f"got {start!r}; {accepted}.")
+        try:
+            day = day_of_year(int(start[0]), int(start[1]))
+        except ValueError as error:
+            raise ValueError(f"reset(options=...): {error} ({accepted}).") from None
+        self._check_days(day, day, f"reset(options={{'start': {tuple(int(x) for x in start)}}})")
+        return day
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """Apply the zone cooling set-points for 10 minutes.

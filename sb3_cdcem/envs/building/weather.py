@@ -150,6 +150,43 @@ def resolve_weather(weather: str | os.PathLike) -> str:
     return name
 
 
+HOURS_PER_YEAR = 8760
+"""Rows of a full (non-leap) EPW year; a file this long is cyclic (the day after 31 December is 1 January)."""
+
+
+def check_weather_span(weather: EPWData, path: str, first_day: int, end_day: int, request: str) -> None:
+    """Check that a weather file covers the simulated days ``[first_day, end_day)`` (0 = 1 January).
+
+    The building model counts time from the first row of the file as 1 January 00:00, and wraps around the end
+    of the file. That is right for a full year (TMY files are cyclic), but a shorter file would silently run
+    other days than asked, so for it the days must lie inside the file, which must start on 1 January.
+
+    :param weather: the file's data
+    :param path: the file's path (for the message)
+    :param first_day: first simulated day, warm-up included (may be negative: days before 1 January)
+    :param end_day: one past the last simulated day
+    :param request: what asked for these days (for the message), e.g. ``"start=(7, 1), episode_days=7"``
+    :raises ValueError: naming the file, its length and the requested days when the file does not cover them
+    """
+    if weather.n_hours >= HOURS_PER_YEAR:
+        return
+    n_days = weather.n_hours // 24
+    if weather.n_hours == 0 or (int(weather.month[0]), int(weather.day[0])) != (1, 1):
+        first = "no rows" if weather.n_hours == 0 else f"its first row is {int(weather.month[0])}/{int(weather.day[0])}"
+        raise ValueError(
+            f"Weather file {path!r} has {weather.n_hours} hourly rows ({n_days} days) and {first}: a file shorter "
+            f"than a year ({HOURS_PER_YEAR} rows) must start on 1 January, as the building model counts days from "
+            f"its first row. Requested: {request}. Use a full-year EPW file."
+        )
+    if first_day < 0 or end_day > n_days:
+        raise ValueError(
+            f"Weather file {path!r} has {weather.n_hours} hourly rows ({n_days} days from 1 January), but {request} "
+            f"simulates days {first_day} to {end_day - 1} of the year (0 = 1 January, warm-up included): the "
+            f"model would silently use other days. Use a full-year EPW file, or a start (and episode_days, "
+            f"warmup_days) inside its {n_days} days."
+        )
+
+
 def interpolate_hourly(values: np.ndarray, steps_per_hour: int, offset_hours: float) -> np.ndarray:
     """Linear interpolation of a cyclic hourly series onto a finer, regular time grid.
 
