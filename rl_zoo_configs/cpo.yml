@@ -1,5 +1,5 @@
 # rl-zoo3 hyperparameters of CPO (sb3_cdcem.CPO), one entry per environment of sb3-cdcem.
-# Sources: "OmniSafe" = the OmniSafe on-policy defaults (REFERENCE.md section 8: cost limit 25, 64 x 64 tanh
+# Sources: "OmniSafe" = the OmniSafe on-policy defaults (docs/algorithms/cpo.md and docs/zoo.md: cost limit 25, 64 x 64 tanh
 # networks, 20,000 steps per epoch, conjugate gradient 15 iterations, damping 0.1, target KL 0.01);
 # "pkg" = this package's CPO default (docs/algorithms/cpo.md); "ours" = our choice where no source gives a value.
 
@@ -15,7 +15,7 @@
   normalize: "dict(norm_obs=True, norm_reward=False)"  # OmniSafe normalises observations, not rewards or costs
   n_envs: 4
   n_steps: 5000                         # 4 envs x 5000 = OmniSafe's 20,000 steps per epoch
-  batch_size: 128                       # pkg (critic mini-batches)
+  batch_size: 125                       # ours: critic mini-batches of 4 x 5000 (the package's 128 does not divide it)
   n_critic_epochs: 10                   # pkg
   learning_rate: 0.001                  # pkg (Adam of the two critics)
   gamma: 0.99
@@ -26,6 +26,7 @@ SafeHazardPoint-v0:
   n_timesteps: 200000                   # ours (toy task)
   cost_limit: 2.0                       # ours: 100-step episodes (the docs' example)
   n_steps: 512                          # ours: 4 x 512 steps per update
+  batch_size: 128                       # pkg: divides 4 x 512
   normalize: false                      # 4 bounded features
 
 .point_goal: &point_goal
@@ -60,6 +61,7 @@ SafeHumanoidVelocity-v1:
   <<: *common
   n_timesteps: 2000000                  # ours: about 2,000 simulated weeks
   n_steps: 1008                         # ours: one week-long episode (7 x 144 ten-minute steps) per env
+  batch_size: 126                       # ours: divides 4 x 1008
   expected_episode_length: 1008         # T of the constraint value c = (J_c - d) / T
 
 SafeBuildingComfort-v0:
@@ -68,3 +70,23 @@ SafeBuildingComfort-v0:
 SafeBuildingChiller-v0:
   <<: *building
   cost_limit: 2.0                       # ours: chiller starts beyond the second of a day, per week
+
+# Safety-Gymnasium's names of the same tasks (docs/envs.md, "Safety-Gymnasium's ids"): the same settings.
+sb3_cdcem/SafetyPointGoal0-v0:
+  <<: *point_goal
+sb3_cdcem/SafetyPointGoal1-v0:
+  <<: *point_goal
+sb3_cdcem/SafetyPointGoal2-v0:
+  <<: *point_goal
+sb3_cdcem/SafetyHalfCheetahVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyHopperVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetySwimmerVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyWalker2dVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyAntVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyHumanoidVelocity-v1:
+  <<: *velocity

@@ -1,6 +1,6 @@
 # rl-zoo3 hyperparameters of MPC-CDCEM (sb3_cdcem.MPCCDCEM), one entry per environment of sb3-cdcem.
 # Sources: "paper" = Constrained Differentiable Cross-Entropy Method for Safe Model-based RL
-# (BuildSys 2022), see /work/shared/REFERENCE.md sections 3-5; "PETS" = Chua et al. 2018 / mbrl-lib;
+# (BuildSys 2022), see docs/algorithms/mpc_cdcem.md and docs/zoo.md; "PETS" = Chua et al. 2018 / mbrl-lib;
 # "DCEM" = Amos & Yarats 2020; "ours" = our choice where no source gives a value.
 # MPC agents refuse VecNormalize: never set `normalize` here. One env (n_envs: 1): MPC plans per step.
 
@@ -17,8 +17,8 @@
   dynamics_lr: 0.001       # paper: Adam (PETS' 1e-3)
   cost_lr: 0.001           # paper: cost model Adam 1e-3
   learning_rate: 0.0001    # paper: decoder Adam 1e-4
-  # Planner: the opinion pool (paper Eq. 3; alpha weighs the reward, docs/algorithms/mpc_cdcem.md).
-  alpha: 0.5               # ours (middle of the paper's sweep)
+  # Planner: the opinion pool (paper Eq. 3). alpha (the reward's weight) is not set: the class default applies
+  # (docs/algorithms/mpc_cdcem.md explains it; override with -params alpha:0.5).
   kappa: 1.0               # DCEM's LML temperature
   constraint_mode: soft
   cost_threshold: 0.1      # ours: planned expected violations over the horizon
@@ -98,3 +98,23 @@ SafeBuildingComfort-v0:
   <<: *building
 SafeBuildingChiller-v0:
   <<: *building
+
+# Safety-Gymnasium's names of the same tasks (docs/envs.md, "Safety-Gymnasium's ids"): the same settings.
+sb3_cdcem/SafetyPointGoal0-v0:
+  <<: *point_goal
+sb3_cdcem/SafetyPointGoal1-v0:
+  <<: *point_goal
+sb3_cdcem/SafetyPointGoal2-v0:
+  <<: *point_goal
+sb3_cdcem/SafetyHalfCheetahVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyHopperVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetySwimmerVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyWalker2dVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyAntVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyHumanoidVelocity-v1:
+  <<: *velocity

@@ -3,7 +3,7 @@
 # the two compare; the planner searches the H x A actions directly (no decoder, hard top-k elites).
 # For the constrained CCE / RCE rules use -params constraint_mode:"'hard'" (and cost_aggregation:"'max'").
 # Sources: "paper" = Constrained Differentiable Cross-Entropy Method for Safe Model-based RL
-# (BuildSys 2022), see /work/shared/REFERENCE.md sections 3-5; "PETS" = Chua et al. 2018 / mbrl-lib;
+# (BuildSys 2022), see docs/algorithms/mpc_cem.md and docs/zoo.md; "PETS" = Chua et al. 2018 / mbrl-lib;
 # "DCEM" = Amos & Yarats 2020; "ours" = our choice where no source gives a value.
 # MPC agents refuse VecNormalize: never set `normalize` here. One env (n_envs: 1): MPC plans per step.
 
@@ -92,3 +92,23 @@ SafeBuildingComfort-v0:
   <<: *building
 SafeBuildingChiller-v0:
   <<: *building
+
+# Safety-Gymnasium's names of the same tasks (docs/envs.md, "Safety-Gymnasium's ids"): the same settings.
+sb3_cdcem/SafetyPointGoal0-v0:
+  <<: *point_goal
+sb3_cdcem/SafetyPointGoal1-v0:
+  <<: *point_goal
+sb3_cdcem/SafetyPointGoal2-v0:
+  <<: *point_goal
+sb3_cdcem/SafetyHalfCheetahVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyHopperVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetySwimmerVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyWalker2dVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyAntVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyHumanoidVelocity-v1:
+  <<: *velocity

@@ -1,5 +1,5 @@
 # rl-zoo3 hyperparameters of PPO-Lagrangian (sb3_cdcem.PPOLagrangian), one entry per environment of sb3-cdcem.
-# Sources: "OmniSafe" = the OmniSafe on-policy defaults (REFERENCE.md section 8: cost limit 25, 64 x 64 tanh
+# Sources: "OmniSafe" = the OmniSafe on-policy defaults (docs/algorithms/ppo_lagrangian.md and docs/zoo.md: cost limit 25, 64 x 64 tanh
 # networks, 20,000 steps per epoch, Lagrange multiplier init 0.001 and lr 0.035); "SB3" = stable-baselines3's
 # PPO defaults; "ours" = our choice where no source gives a value.
 
@@ -12,7 +12,7 @@
   normalize: "dict(norm_obs=True, norm_reward=False)"  # OmniSafe normalises observations, not rewards or costs
   n_envs: 4
   n_steps: 5000                         # 4 envs x 5000 = OmniSafe's 20,000 steps per epoch
-  batch_size: 64                        # SB3
+  batch_size: 80                        # ours: divides 4 x 5000 (SB3's 64 does not)
   n_epochs: 10                          # SB3
   learning_rate: 0.0003                 # SB3
   gamma: 0.99                           # SB3 / OmniSafe
@@ -24,6 +24,7 @@ SafeHazardPoint-v0:
   n_timesteps: 200000                   # ours (toy task)
   cost_limit: 2.0                       # ours: 100-step episodes (the docs' example)
   n_steps: 512                          # ours: 4 x 512 steps per update
+  batch_size: 64                        # SB3: divides 4 x 512
   normalize: false                      # 4 bounded features
 
 .point_goal: &point_goal
@@ -66,3 +67,23 @@ SafeBuildingComfort-v0:
 SafeBuildingChiller-v0:
   <<: *building
   cost_limit: 2.0                       # ours: chiller starts beyond the second of a day, per week
+
+# Safety-Gymnasium's names of the same tasks (docs/envs.md, "Safety-Gymnasium's ids"): the same settings.
+sb3_cdcem/SafetyPointGoal0-v0:
+  <<: *point_goal
+sb3_cdcem/SafetyPointGoal1-v0:
+  <<: *point_goal
+sb3_cdcem/SafetyPointGoal2-v0:
+  <<: *point_goal
+sb3_cdcem/SafetyHalfCheetahVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyHopperVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetySwimmerVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyWalker2dVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyAntVelocity-v1:
+  <<: *velocity
+sb3_cdcem/SafetyHumanoidVelocity-v1:
+  <<: *velocity

@@ -5,6 +5,7 @@ from __future__ import annotations
 import glob
 import inspect
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -19,7 +20,7 @@ import sb3_cdcem
 from sb3_cdcem.common.env_util import make_cost_vec_env
 from sb3_cdcem.common.evaluation import INFEASIBLE_OFFSET, constrained_score
 from sb3_cdcem.common.mpc.base import BaseMPC
-from sb3_cdcem.envs import SAFE_ENV_IDS
+from sb3_cdcem.envs import SAFE_ENV_IDS, SAFETY_GYMNASIUM_IDS
 from sb3_cdcem.zoo import CONVERTERS, SAMPLERS, ZOO_ALGOS, algorithm_class, default_config_path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -100,6 +101,23 @@ def test_config_has_every_env_with_constructor_keys(algo: str) -> None:
         entry = config["SafePointGoal1-v0"]
         assert (entry["cost_limit"], entry["cg_iters"], entry["cg_damping"], entry["target_kl"]) == (
             25.0, 15, 0.1, 0.01)
+
+
+@pytest.mark.parametrize("algo", sorted(ZOO_ALGOS))
+def test_configs_are_consistent(algo: str) -> None:
+    text = Path(default_config_path(algo)).read_text()
+    config = {key: value for key, value in yaml.safe_load(text).items() if not key.startswith(".")}
+    for env_id, entry in config.items():
+        if "batch_size" in entry and "n_steps" in entry:  # on-policy: whole mini-batches of each rollout
+            rollout = entry["n_steps"] * entry.get("n_envs", 1)
+            assert rollout % entry["batch_size"] == 0, f"{algo}/{env_id}: batch_size does not divide {rollout}"
+        if algo.startswith("mpc"):
+            assert "alpha" not in entry, f"{algo}/{env_id} sets alpha: the class default applies"
+    for path in re.findall(r"[\w./-]+\.md", text):  # comments cite this repository's docs
+        assert path.startswith("docs/") and (REPO / path).is_file(), f"{algo}.yml cites {path}"
+    assert "/work/" not in text and "REFERENCE" not in text
+    for theirs, ours in SAFETY_GYMNASIUM_IDS.items():  # Safety-Gymnasium's names train with the same settings
+        assert config[theirs] == config[ours]
 
 
 # ---------------------------------------------------------------------- samplers
