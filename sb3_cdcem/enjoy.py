@@ -4,6 +4,8 @@
 
 The run folder follows rl-zoo3's layout (``<folder>/<algo>/<env>_<exp-id>/``); the env is rebuilt with the
 ``env_kwargs`` (and normalisation statistics) saved with the run. Prints one line per episode and a summary.
+User errors print one line ``... error: ...`` to stderr and exit with status 2 (an unknown ``--algo`` or
+``--env``, a bad flag) or 1 (no trained model, another ``ValueError``).
 """
 
 from __future__ import annotations
@@ -15,14 +17,17 @@ import sys
 
 import numpy as np
 
+from sb3_cdcem.train import OneLineArgumentParser, UsageError, cli_errors
 from sb3_cdcem.zoo import ZOO_ALGOS, require_zoo
+
+PROG = "python -m sb3_cdcem.enjoy"
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The command-line parser of ``python -m sb3_cdcem.enjoy`` (needs rl-zoo3 for ``--env-kwargs``)."""
     from rl_zoo3.utils import StoreDict
 
-    parser = argparse.ArgumentParser(prog="python -m sb3_cdcem.enjoy", description=__doc__.splitlines()[0])
+    parser = OneLineArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     parser.add_argument("--algo", required=True, help="algorithm name, e.g. " + ", ".join(sorted(ZOO_ALGOS)))
     parser.add_argument("--env", required=True, help="environment id")
     parser.add_argument("-f", "--folder", default="logs", help="log folder given to the training command")
@@ -48,25 +53,35 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     :return: ``mean_reward``, ``std_reward``, ``mean_cost``, ``std_cost``, ``mean_length``
     """
     require_zoo()
+    with cli_errors(PROG):
+        return _enjoy(sys.argv[1:] if argv is None else argv)
+
+
+def _enjoy(argv: list[str]) -> dict[str, float]:
+    import gymnasium
     from huggingface_sb3 import EnvironmentName
     from rl_zoo3.utils import ALGOS, create_test_env, get_model_path, get_saved_hyperparams
 
+    import sb3_cdcem.envs  # noqa: F401  (registers the ids)
     from sb3_cdcem.common.evaluation import evaluate_with_cost
     from sb3_cdcem.zoo import register_with_zoo
 
     register_with_zoo()
-    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
     if args.algo not in ALGOS:
-        raise SystemExit(f"Unknown --algo {args.algo!r}; use one of {sorted(ALGOS)}.")
+        raise UsageError(f"unknown --algo {args.algo!r}; use one of {sorted(ALGOS)}.")
     if args.n_episodes < 1:
-        raise SystemExit(f"-n/--n-episodes must be >= 1, got {args.n_episodes}.")
+        raise UsageError(f"-n/--n-episodes must be >= 1, got {args.n_episodes}.")
+    if args.env not in gymnasium.registry:
+        raise UsageError(f"unknown --env {args.env!r}: no such gymnasium id (this package's ids are listed in "
+                         "docs/envs.md).")
     env_name = EnvironmentName(args.env)
     try:
         _, model_path, log_path = get_model_path(args.exp_id, args.folder, args.algo, env_name, args.load_best,
                                                  None if args.load_checkpoint is None else str(args.load_checkpoint),
                                                  args.load_last_checkpoint)
     except (AssertionError, ValueError) as error:
-        raise SystemExit(f"No trained model found: {error}. Train one with python -m sb3_cdcem.train "
+        raise ValueError(f"No trained model found: {str(error).rstrip('.')}. Train one with python -m sb3_cdcem.train "
                          f"--algo {args.algo} --env {args.env} -f {args.folder}.") from error
     hyperparams, stats_path = get_saved_hyperparams(os.path.join(log_path, env_name), test_mode=True)
     env_kwargs = dict(hyperparams.pop("env_kwargs", None) or {})

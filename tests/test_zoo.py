@@ -232,8 +232,9 @@ def test_enjoy_reports_return_and_cost(trained: dict[str, Path], capsys: pytest.
     assert result["mean_length"] == 100.0
     assert np.isfinite(result["mean_reward"]) and result["mean_cost"] >= 0
     assert "mean episodic cost" in capsys.readouterr().out
-    with pytest.raises(SystemExit, match="No trained model"):
+    with pytest.raises(SystemExit) as exit_info:
         enjoy.main(["--algo", "cpo", "--env", HAZARD, "-f", str(root / "nowhere")])
+    assert exit_info.value.code == 1 and "No trained model" in capsys.readouterr().err
 
 
 def test_optimize_two_workers_share_one_sqlite_study(tmp_path: Path) -> None:
