@@ -14,6 +14,10 @@ algorithms' training statistics) or ``eval/mean_reward`` and ``eval/mean_cost`` 
 evaluation callback of ``python -m sb3_cdcem.train``). Monitor CSVs: the episode return ``r`` and the
 ``episode_cost`` column written by the training command's monitors, as a moving average over ``--window``
 episodes, against the cumulative steps.
+
+A run with nothing to plot (no return / cost scalars, no finished episode) is skipped and named in one
+warning line on stderr; the command fails only when no run is left. User errors print one line
+``... error: ...`` to stderr and exit with status 2 (a bad flag) or 1 (no runs, a missing folder).
 """
 
 from __future__ import annotations
@@ -27,6 +31,15 @@ import sys
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from sb3_cdcem.train import OneLineArgumentParser, cli_errors, warn
+
+PROG = "python -m sb3_cdcem.plot"
+
+
+class EmptyRunError(ValueError):
+    """A run folder with nothing to plot: no return / cost scalars, or no finished episode in its monitor files."""
+
 
 METRIC_KEYS: dict[str, tuple[str, str]] = {
     "rollout": ("rollout/ep_rew_mean", "rollout/ep_cost_mean"),
@@ -73,7 +86,7 @@ def read_tensorboard_run(path: str, metric: str = "rollout") -> tuple[np.ndarray
     :param path: folder holding ``events.out.tfevents.*`` files
     :param metric: ``"rollout"`` or ``"eval"`` (see :data:`METRIC_KEYS`)
     :return: steps, returns, costs, each of shape ``(T,)``
-    :raises ValueError: when the run lacks the return or the cost key
+    :raises EmptyRunError: when the run lacks the return or the cost key (e.g. it has no scalars yet)
     """
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -83,7 +96,7 @@ def read_tensorboard_run(path: str, metric: str = "rollout") -> tuple[np.ndarray
     tags = accumulator.Tags().get("scalars", [])
     missing = [key for key in (reward_key, cost_key) if key not in tags]
     if missing:
-        raise ValueError(f"TensorBoard run {path} has no {', '.join(missing)} (its scalars: {sorted(tags)}); "
+        raise EmptyRunError(f"TensorBoard run {path} has no {', '.join(missing)} (its scalars: {sorted(tags)}); "
                          f"train longer, or use --metric {'eval' if metric == 'rollout' else 'rollout'}.")
 
     def series(key: str) -> tuple[np.ndarray, np.ndarray]:
@@ -105,7 +118,8 @@ def read_monitor_run(path: str, window: int = 10) -> tuple[np.ndarray, np.ndarra
     :param path: folder holding ``*.monitor.csv`` files
     :param window: episodes of the moving average
     :return: cumulative steps at each episode's end, moving-average returns and costs, each ``(E,)``
-    :raises ValueError: when no episode was logged or the files have no ``episode_cost`` column
+    :raises EmptyRunError: when no episode was logged
+    :raises ValueError: when the files have no ``episode_cost`` column
     """
     if window < 1:
         raise ValueError(f"window must be >= 1, got {window}.")
@@ -124,7 +138,7 @@ def read_monitor_run(path: str, window: int = 10) -> tuple[np.ndarray, np.ndarra
             for row in reader:
                 rows.append((float(row["t"]), float(row["l"]), float(row["r"]), float(row["episode_cost"])))
     if not rows:
-        raise ValueError(f"No finished episode in the monitor files of {path}.")
+        raise EmptyRunError(f"No finished episode in the monitor files of {path}.")
     data = np.array(sorted(rows), dtype=np.float64)
     steps = np.cumsum(data[:, 1])
     kernel = np.ones(window)
@@ -134,15 +148,19 @@ def read_monitor_run(path: str, window: int = 10) -> tuple[np.ndarray, np.ndarra
     return steps, returns, costs
 
 
-def find_runs(spec: str, source: str = "auto", metric: str = "rollout", window: int = 10) -> list[Run]:
+def find_runs(spec: str, source: str = "auto", metric: str = "rollout", window: int = 10,
+              skipped: list[tuple[str, str]] | None = None) -> list[Run]:
     """The runs under ``[LABEL=]DIR``.
 
     :param spec: a folder, optionally prefixed by ``LABEL=``
     :param source: ``"tensorboard"``, ``"monitor"`` or ``"auto"`` (TensorBoard runs when the folder has any)
     :param metric: TensorBoard keys, see :data:`METRIC_KEYS`
     :param window: moving-average window of monitor runs
-    :return: the runs
-    :raises ValueError: when the folder does not exist or holds no run
+    :param skipped: when a list, runs with nothing to plot (:class:`EmptyRunError`) are left out and appended to it
+        as ``(path, reason)``; when None they raise
+    :return: the runs (possibly none when every run was skipped)
+    :raises ValueError: when the folder does not exist or holds no run files
+    :raises EmptyRunError: for a run with nothing to plot when ``skipped`` is None
     """
     label, sep, root = spec.partition("=")
     if not sep:
@@ -154,22 +172,29 @@ def find_runs(spec: str, source: str = "auto", metric: str = "rollout", window: 
     mon_dirs = sorted({os.path.dirname(p) for p in glob.glob(os.path.join(root, "**", "*.monitor.csv"),
                                                             recursive=True)})
     use_tb = source == "tensorboard" or (source == "auto" and tb_dirs)
-    runs: list[Run] = []
-    if use_tb:
-        for run_dir in tb_dirs:
-            steps, returns, costs = read_tensorboard_run(run_dir, metric)
-            name = label or _strip_run_id(os.path.basename(os.path.normpath(run_dir)))
-            runs.append(Run(name, run_dir, steps, returns, costs))
-    else:
-        for run_dir in mon_dirs:
-            steps, returns, costs = read_monitor_run(run_dir, window)
-            parent = os.path.basename(os.path.dirname(os.path.normpath(run_dir)))
-            name = label or parent or _strip_run_id(os.path.basename(run_dir))
-            runs.append(Run(name, run_dir, steps, returns, costs))
-    if not runs:
+    run_dirs = tb_dirs if use_tb else mon_dirs
+    if not run_dirs:
         kind = "TensorBoard event files" if source == "tensorboard" else (
             "*.monitor.csv files" if source == "monitor" else "TensorBoard event files or *.monitor.csv files")
         raise ValueError(f"No {kind} under {root!r}.")
+    runs: list[Run] = []
+    for run_dir in run_dirs:
+        try:
+            if use_tb:
+                steps, returns, costs = read_tensorboard_run(run_dir, metric)
+            else:
+                steps, returns, costs = read_monitor_run(run_dir, window)
+        except EmptyRunError as error:
+            if skipped is None:
+                raise
+            skipped.append((run_dir, str(error)))
+            continue
+        if use_tb:
+            name = label or _strip_run_id(os.path.basename(os.path.normpath(run_dir)))
+        else:
+            parent = os.path.basename(os.path.dirname(os.path.normpath(run_dir)))
+            name = label or parent or _strip_run_id(os.path.basename(run_dir))
+        runs.append(Run(name, run_dir, steps, returns, costs))
     return runs
 
 
@@ -255,10 +280,18 @@ def plot_curves(curves: list[Curve], output: str, cost_limit: float | None = Non
     return output
 
 
+def _short_reason(reason: str) -> str:
+    """The reason of a skipped run without its path and advice, e.g. ``"no rollout/ep_cost_mean"``."""
+    match = re.search(r"has (no [^(;]+?)(?: \(|;|$)", reason)
+    if match:
+        return match.group(1).strip()
+    return "no finished episode" if reason.startswith("No finished episode") else reason
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command-line parser of ``python -m sb3_cdcem.plot``."""
-    parser = argparse.ArgumentParser(prog="python -m sb3_cdcem.plot",
-                                     description="Learning curves (return and cost) of one or more algorithms.")
+    parser = OneLineArgumentParser(prog=PROG,
+                                   description="Learning curves (return and cost) of one or more algorithms.")
     parser.add_argument("runs", nargs="+", metavar="[LABEL=]DIR", help="folder(s) of TensorBoard or monitor runs")
     parser.add_argument("-o", "--output", default="learning_curves.png", help="PNG file to write")
     parser.add_argument("--cost-limit", type=float, default=None, help="draw the cost limit as a dashed line")
@@ -278,12 +311,18 @@ def main(argv: list[str] | None = None) -> str:
     :return: the PNG path
     """
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
-    try:
-        runs = [run for spec in args.runs for run in find_runs(spec, args.source, args.metric, args.window)]
+    with cli_errors(PROG):
+        skipped: list[tuple[str, str]] = []
+        runs = [run for spec in args.runs
+                for run in find_runs(spec, args.source, args.metric, args.window, skipped=skipped)]
+        if not runs:
+            reasons = "; ".join(reason for _, reason in skipped)
+            raise ValueError(f"Nothing to plot: every run was empty ({reasons}).")
+        if skipped:
+            warn(PROG, f"skipped {len(skipped)} run(s) with nothing to plot: "
+                 + "; ".join(f"{path} ({_short_reason(reason)})" for path, reason in skipped))
         curves = aggregate(runs, args.points, args.spread)
-    except ValueError as error:
-        raise SystemExit(str(error)) from error
-    output = plot_curves(curves, args.output, args.cost_limit, args.title)
+        output = plot_curves(curves, args.output, args.cost_limit, args.title)
     for curve in curves:
         print(f"{curve.label}: {curve.n_runs} run(s), steps {curve.steps[0]:.0f}-{curve.steps[-1]:.0f}, "
               f"final return {curve.return_mean[-1]:.3f}, final cost {curve.cost_mean[-1]:.3f}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import matplotlib  # noqa: F401  (hard imports: the dev extra installs both, so these tests never skip)
@@ -52,10 +53,49 @@ def test_plot_monitor_csvs_with_labels(runs: Path, tmp_path: Path) -> None:
     assert Path(out).stat().st_size > 10_000
 
 
-def test_plot_bad_inputs(tmp_path: Path, runs: Path) -> None:
-    with pytest.raises(SystemExit, match="not a folder"):
-        main([str(tmp_path / "missing")])
-    with pytest.raises(SystemExit, match="No TensorBoard event files"):
-        main([str(tmp_path), "--source", "tensorboard"])
-    with pytest.raises(SystemExit, match="has no eval/mean_reward"):
-        main([str(runs / "tb"), "--metric", "eval", "-o", str(tmp_path / "x.png")])
+def test_plot_bad_inputs(tmp_path: Path, runs: Path, capsys: pytest.CaptureFixture) -> None:
+    cases = [
+        ([str(tmp_path / "missing")], "not a folder"),
+        ([str(tmp_path), "--source", "tensorboard"], "No TensorBoard event files"),
+        ([str(runs / "tb"), "--metric", "eval", "-o", str(tmp_path / "x.png")],
+         "Nothing to plot.*has no eval/mean_reward"),
+    ]
+    for argv, message in cases:
+        with pytest.raises(SystemExit) as exit_info:
+            main(argv)
+        assert exit_info.value.code == 1
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and re.match(rf"python -m sb3_cdcem.plot: error: .*{message}", err), err
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(runs / "tb"), "--spread", "max"])
+    assert exit_info.value.code == 2 and capsys.readouterr().err.count("\n") == 1
+
+
+def test_plot_skips_empty_runs_and_plots_the_others(runs: Path, tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture) -> None:
+    import shutil
+
+    tb = tmp_path / "tb"
+    shutil.copytree(runs / "tb", tb)
+    empty_tb = tb / "PPOLagrangian_9"  # a run that stopped before logging a scalar
+    empty_tb.mkdir()
+    (empty_tb / "events.out.tfevents.0.host.1.0").write_bytes(b"")
+    logs = tmp_path / "logs"
+    shutil.copytree(runs / "logs", logs)
+    empty_mon = logs / "ppo_lagrangian" / "SafeHazardPoint-v0_9"  # a monitor file without a finished episode
+    empty_mon.mkdir()
+    header = (runs / "logs" / "ppo_lagrangian" / "SafeHazardPoint-v0_1" / "0.monitor.csv").read_text().splitlines()[:2]
+    (empty_mon / "0.monitor.csv").write_text("\n".join(header) + "\n")
+
+    out = main([str(tb), f"M={logs}", "-o", str(tmp_path / "skip.png")])
+    assert Path(out).stat().st_size > 10_000
+    captured = capsys.readouterr()
+    warning = captured.err.strip()
+    assert "\n" not in warning and warning.startswith("python -m sb3_cdcem.plot: warning: skipped 2 run(s)")
+    assert str(empty_tb) in warning and str(empty_mon) in warning
+    assert "no rollout/ep_rew_mean, rollout/ep_cost_mean" in warning and "no finished episode" in warning
+    assert "PPOLagrangian: 2 run(s)" in captured.out and "M: 2 run(s)" in captured.out
+    with pytest.raises(ValueError, match="No finished episode"):  # the library call still raises without skipped=
+        find_runs(str(logs), source="monitor")
+    skipped: list[tuple[str, str]] = []
+    assert len(find_runs(str(logs), source="monitor", skipped=skipped)) == 2 and len(skipped) == 1
