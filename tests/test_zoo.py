@@ -24,7 +24,9 @@ from sb3_cdcem.envs import SAFE_ENV_IDS, SAFETY_GYMNASIUM_IDS
 from sb3_cdcem.zoo import CONVERTERS, SAMPLERS, ZOO_ALGOS, algorithm_class, default_config_path
 
 REPO = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+# The subprocesses (run in temporary folders) import this checkout's package, whatever the installed one is.
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+       "PYTHONPATH": os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])}
 HAZARD = "SafeHazardPoint-v0"
 # Keys rl-zoo3 consumes itself (not passed to the constructor).
 ZOO_KEYS = {"n_timesteps", "n_envs", "normalize", "env_kwargs", "env_wrapper", "policy", "frame_stack",
