@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 _PATH = re.compile(r"\bsb3_cdcem(?:\.[A-Za-z_][A-Za-z0-9_]*)+")
+_ENV_ID = re.compile(r"sb3_cdcem/[A-Za-z0-9]+-v[0-9]+")
 _FILE = re.compile(r"(?<![\w./-])(?:sb3_cdcem|benchmarks|examples|tests|rl_zoo_configs|docs)/[\w./-]*[\w/]")
 
 
@@ -57,6 +58,8 @@ def main(root: Path) -> int:
                     bad.append(f"{page.relative_to(root)}:{number}: {path}")
             for match in _FILE.finditer(line):
                 name = match.group(0)
+                if _ENV_ID.fullmatch(name):  # a namespaced env id such as sb3_cdcem/SafetyPointGoal1-v0
+                    continue
                 checked.add(name)
                 if not (root / name).exists():
                     bad.append(f"{page.relative_to(root)}:{number}: {name} (no such file)")
