@@ -25,19 +25,38 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 
-from sb3_cdcem.common.cost_signal import check_box_action_space, check_finite_observation, costs_from_infos
+from sb3_cdcem.common.cost_signal import (
+    check_box_action_space,
+    check_finite_observation,
+    costs_from_infos,
+)
 from sb3_cdcem.common.models.structure import ModelStructure
 from sb3_cdcem.common.mpc.buffers import CostReplayBuffer
 from sb3_cdcem.common.mpc.env_functions import env_function, resolve_functions
 from sb3_cdcem.common.mpc.policies import MPCPolicy
 from sb3_cdcem.common.planning.cem import CEMConfig
-from sb3_cdcem.common.type_aliases import ConstraintMode, CostAggregation, Propagation, TransitionFn, WarmStart
+from sb3_cdcem.common.type_aliases import (
+    CONSTRAINT_MODES,
+    COST_AGGREGATIONS,
+    PROPAGATIONS,
+    WARM_STARTS,
+    ConstraintMode,
+    CostAggregation,
+    Propagation,
+    TransitionFn,
+    WarmStart,
+)
+from sb3_cdcem.common.validation import check_bool, check_choice, check_float, check_int, check_positive
 
 SelfBaseMPC = TypeVar("SelfBaseMPC", bound="BaseMPC")
 
 
 class BaseMPC(BaseAlgorithm):
     """Model-predictive control with a learned PETS-style ensemble and a (constrained, differentiable) CEM.
+
+    The shared base of :class:`sb3_cdcem.MPCCDCEM` and :class:`sb3_cdcem.MPCCEM`. Every setting is a
+    keyword-only argument *without a default*: the defaults are those of the two algorithms' signatures, each
+    written once there. Every setting is checked at construction (also with ``env=None``), before any env step.
 
     :param policy: ``"MlpPolicy"`` (or the policy class)
     :param env: the environment (gymnasium env, VecEnv or registered id); it must give ``info["cost"]``
@@ -103,123 +122,221 @@ class BaseMPC(BaseAlgorithm):
         self,
         policy: str | type[MPCPolicy],
         env: GymEnv | str | None,
-        learning_rate: float | Schedule = 1e-4,
-        n_samples: int = 500,
-        n_elites: int = 50,
-        n_iterations: int = 5,
-        kappa: float | None = 1.0,
-        alpha: float = 0.3,
-        constraint_mode: ConstraintMode = "soft",
-        cost_threshold: float = 0.1,
-        momentum: float = 0.1,
-        horizon: int = 24,
-        latent_horizon: int | None = 4,
-        init_std: float = 0.5,
-        warm_start: WarmStart = "shift",
-        ensemble_size: int = 7,
-        n_model_elites: int = 5,
-        n_particles: int = 5,
-        propagation: Propagation = "tsinf",
-        cost_aggregation: CostAggregation = "mean",
-        gamma: float = 0.99,
-        buffer_size: int = 1_000_000,
-        learning_starts: int = 1000,
-        update_interval: int = 500,
-        dynamics_epochs: int = 50,
-        dynamics_batch_size: int = 512,
-        dynamics_lr: float = 1e-3,
-        cost_epochs: int = 20,
-        reward_epochs: int = 20,
-        model_batch_size: int = 256,
-        cost_lr: float = 1e-3,
-        reward_lr: float = 1e-3,
-        decoder_gradient_steps: int = 10,
-        decoder_batch_size: int = 8,
-        decoder_n_samples: int = 100,
-        decoder_n_elites: int = 10,
-        decoder_kappa: float = 1.0,
-        decoder_cost_weight: float = 1.0,
-        max_grad_norm: float = 1.0,
-        reward_fn: TransitionFn | None = None,
-        cost_fn: TransitionFn | None = None,
-        use_env_functions: bool = True,
-        model_structure: ModelStructure | str | None = "auto",
-        stats_window_size: int = 100,
-        tensorboard_log: str | None = None,
-        policy_kwargs: dict[str, Any] | None = None,
-        verbose: int = 0,
-        seed: int | None = None,
-        device: th.device | str = "auto",
-        _init_setup_model: bool = True,
+        *,
+        learning_rate: float | Schedule,
+        n_samples: int,
+        n_elites: int,
+        n_iterations: int,
+        kappa: float | None,
+        alpha: float,
+        constraint_mode: ConstraintMode,
+        cost_threshold: float,
+        momentum: float,
+        horizon: int,
+        latent_horizon: int | None,
+        init_std: float,
+        warm_start: WarmStart,
+        ensemble_size: int,
+        n_model_elites: int,
+        n_particles: int,
+        propagation: Propagation,
+        cost_aggregation: CostAggregation,
+        gamma: float,
+        buffer_size: int,
+        learning_starts: int,
+        update_interval: int,
+        dynamics_epochs: int,
+        dynamics_batch_size: int,
+        dynamics_lr: float,
+        cost_epochs: int,
+        reward_epochs: int,
+        model_batch_size: int,
+        cost_lr: float,
+        reward_lr: float,
+        decoder_gradient_steps: int,
+        decoder_batch_size: int,
+        decoder_n_samples: int,
+        decoder_n_elites: int,
+        decoder_kappa: float | None,
+        decoder_cost_weight: float,
+        max_grad_norm: float,
+        reward_fn: TransitionFn | None,
+        cost_fn: TransitionFn | None,
+        use_env_functions: bool,
+        model_structure: ModelStructure | str | None,
+        stats_window_size: int,
+        tensorboard_log: str | None,
+        policy_kwargs: dict[str, Any] | None,
+        verbose: int,
+        seed: int | None,
+        device: th.device | str,
+        _init_setup_model: bool,
     ) -> None:
+        # Every setting is checked first: before the env is made, and also when there is none.
+        settings = self._check_settings(
+            learning_rate=learning_rate, n_samples=n_samples, n_elites=n_elites, n_iterations=n_iterations,
+            kappa=kappa, alpha=alpha, constraint_mode=constraint_mode, cost_threshold=cost_threshold,
+            momentum=momentum, horizon=horizon, latent_horizon=latent_horizon, init_std=init_std,
+            warm_start=warm_start, ensemble_size=ensemble_size, n_model_elites=n_model_elites,
+            n_particles=n_particles, propagation=propagation, cost_aggregation=cost_aggregation, gamma=gamma,
+            buffer_size=buffer_size, learning_starts=learning_starts, update_interval=update_interval,
+            dynamics_epochs=dynamics_epochs, dynamics_batch_size=dynamics_batch_size, dynamics_lr=dynamics_lr,
+            cost_epochs=cost_epochs, reward_epochs=reward_epochs, model_batch_size=model_batch_size,
+            cost_lr=cost_lr, reward_lr=reward_lr, decoder_gradient_steps=decoder_gradient_steps,
+            decoder_batch_size=decoder_batch_size, decoder_n_samples=decoder_n_samples,
+            decoder_n_elites=decoder_n_elites, decoder_kappa=decoder_kappa, decoder_cost_weight=decoder_cost_weight,
+            max_grad_norm=max_grad_norm, reward_fn=reward_fn, cost_fn=cost_fn, use_env_functions=use_env_functions,
+            model_structure=model_structure, stats_window_size=stats_window_size, tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs, verbose=verbose, seed=seed,
+        )
         if env is not None:
             env = maybe_make_env(env, verbose)
             self._check_spaces(env.observation_space, env.action_space)
         super().__init__(
             policy,
             env,
-            learning_rate,
+            settings["learning_rate"],
             policy_kwargs=policy_kwargs,
-            stats_window_size=stats_window_size,
+            stats_window_size=settings["stats_window_size"],
             tensorboard_log=tensorboard_log,
-            verbose=verbose,
+            verbose=settings["verbose"],
             device=device,
             support_multi_env=True,
-            seed=seed,
+            seed=settings["seed"],
         )
-        self.planner = CEMConfig(
-            n_samples=n_samples, n_elites=n_elites, n_iterations=n_iterations, kappa=kappa, alpha=alpha,
-            constraint_mode=constraint_mode, cost_threshold=cost_threshold, momentum=momentum,
-        )
-        self.decoder_planner = CEMConfig(
-            n_samples=decoder_n_samples, n_elites=decoder_n_elites, n_iterations=n_iterations, kappa=decoder_kappa,
-            alpha=alpha, constraint_mode=constraint_mode, cost_threshold=cost_threshold, momentum=momentum,
-        )
-        if decoder_gradient_steps > 0 and latent_horizon is not None and not decoder_kappa:
-            raise ValueError(
-                "decoder_kappa must be > 0: decoder steps differentiate through the planner's soft elites."
-            )
-        self.horizon = horizon
-        self.latent_horizon = latent_horizon
-        self.init_std = init_std
-        self.warm_start = warm_start
-        self.ensemble_size = ensemble_size
-        self.n_model_elites = n_model_elites
-        self.n_particles = n_particles
-        self.propagation = propagation
-        self.cost_aggregation = cost_aggregation
-        self.gamma = gamma
-        self.buffer_size = buffer_size
-        self.learning_starts = learning_starts
-        self.update_interval = update_interval
-        self.dynamics_epochs = dynamics_epochs
-        self.dynamics_batch_size = dynamics_batch_size
-        self.dynamics_lr = dynamics_lr
-        self.cost_epochs = cost_epochs
-        self.reward_epochs = reward_epochs
-        self.model_batch_size = model_batch_size
-        self.cost_lr = cost_lr
-        self.reward_lr = reward_lr
-        self.decoder_gradient_steps = decoder_gradient_steps
-        self.decoder_batch_size = decoder_batch_size
-        self.decoder_cost_weight = decoder_cost_weight
-        self.max_grad_norm = max_grad_norm
+        planner_keys = ("n_samples", "n_elites", "n_iterations", "kappa", "alpha", "constraint_mode",
+                        "cost_threshold", "momentum")
+        self.planner = CEMConfig(**{key: settings[key] for key in planner_keys})
+        self.decoder_planner = CEMConfig(**{
+            **{key: settings[key] for key in planner_keys},
+            "n_samples": settings["decoder_n_samples"], "n_elites": settings["decoder_n_elites"],
+            "kappa": settings["decoder_kappa"],
+        })
+        self.horizon: int = settings["horizon"]
+        self.latent_horizon: int | None = settings["latent_horizon"]
+        self.init_std: float = settings["init_std"]
+        self.warm_start: WarmStart = warm_start
+        self.ensemble_size: int = settings["ensemble_size"]
+        self.n_model_elites: int = settings["n_model_elites"]
+        self.n_particles: int = settings["n_particles"]
+        self.propagation: Propagation = propagation
+        self.cost_aggregation: CostAggregation = cost_aggregation
+        self.gamma: float = settings["gamma"]
+        self.buffer_size: int = settings["buffer_size"]
+        self.learning_starts: int = settings["learning_starts"]
+        self.update_interval: int = settings["update_interval"]
+        self.dynamics_epochs: int = settings["dynamics_epochs"]
+        self.dynamics_batch_size: int = settings["dynamics_batch_size"]
+        self.dynamics_lr: float = settings["dynamics_lr"]
+        self.cost_epochs: int = settings["cost_epochs"]
+        self.reward_epochs: int = settings["reward_epochs"]
+        self.model_batch_size: int = settings["model_batch_size"]
+        self.cost_lr: float = settings["cost_lr"]
+        self.reward_lr: float = settings["reward_lr"]
+        self.decoder_gradient_steps: int = settings["decoder_gradient_steps"]
+        self.decoder_batch_size: int = settings["decoder_batch_size"]
+        self.decoder_cost_weight: float = settings["decoder_cost_weight"]
+        self.max_grad_norm: float = settings["max_grad_norm"]
         self.reward_fn = reward_fn
         self.cost_fn = cost_fn
-        self.use_env_functions = use_env_functions
-        if not (model_structure is None or model_structure == "auto" or isinstance(model_structure, ModelStructure)):
-            raise ValueError(
-                f"model_structure must be 'auto', None or a sb3_cdcem.common.models.ModelStructure, got "
-                f"{model_structure!r}."
-            )
+        self.use_env_functions = bool(use_env_functions)
         self.model_structure = model_structure
         # Whether the reward / cost are learned; fixed at the first setup and saved with the model.
         self._learn_reward: bool | None = None
         self._learn_cost: bool | None = None
         if self.env is not None:
-            self._validate()
+            self._check_env()
         if _init_setup_model:
+            if self.env is None:
+                raise ValueError(
+                    f"{type(self).__name__} needs an env to build its models (their sizes come from the spaces): "
+                    "pass env=..., or _init_setup_model=False as load() does."
+                )
             self._setup_model()
+
+    @classmethod
+    def _check_settings(cls, **settings: Any) -> dict[str, Any]:
+        """Check every constructor setting; each problem is a ``ValueError`` that names the setting and the fix.
+
+        :param settings: the constructor's keywords (all but ``policy``, ``env``, ``device``, ``_init_setup_model``)
+        :return: the settings, numbers converted to ``int`` / ``float``
+        """
+        s = dict(settings)
+        lr = s["learning_rate"]
+        if not callable(lr):
+            s["learning_rate"] = check_positive(
+                "learning_rate", lr, fix="Pass a float > 0 or a schedule fn(progress_remaining) -> float."
+            )
+        for name in ("n_samples", "n_iterations", "horizon", "ensemble_size", "n_particles", "buffer_size",
+                     "update_interval", "dynamics_epochs", "dynamics_batch_size", "cost_epochs", "reward_epochs",
+                     "model_batch_size", "decoder_batch_size", "decoder_n_samples", "stats_window_size"):
+            s[name] = check_int(name, s[name], minimum=1)
+        s["n_elites"] = check_int(
+            "n_elites", s["n_elites"], 1, s["n_samples"],
+            fix=f"Keep 1 <= n_elites <= n_samples ({s['n_samples']}); a common choice is n_samples // 10.",
+        )
+        s["decoder_n_elites"] = check_int(
+            "decoder_n_elites", s["decoder_n_elites"], 1, s["decoder_n_samples"],
+            fix=f"Keep 1 <= decoder_n_elites <= decoder_n_samples ({s['decoder_n_samples']}).",
+        )
+        s["n_model_elites"] = check_int(
+            "n_model_elites", s["n_model_elites"], 1, s["ensemble_size"],
+            fix=f"Keep 1 <= n_model_elites <= ensemble_size ({s['ensemble_size']}).",
+        )
+        if s["latent_horizon"] is not None:
+            s["latent_horizon"] = check_int(
+                "latent_horizon", s["latent_horizon"], 1, s["horizon"],
+                fix=f"Use 1 <= latent_horizon <= horizon ({s['horizon']}), or None to plan actions directly.",
+            )
+        for name in ("learning_starts", "decoder_gradient_steps", "verbose"):
+            s[name] = check_int(name, s[name], minimum=0)
+        if s["seed"] is not None:
+            s["seed"] = check_int("seed", s["seed"], minimum=0, fix="Pass a non-negative integer or None.")
+        check_choice("constraint_mode", s["constraint_mode"], CONSTRAINT_MODES)
+        check_choice("propagation", s["propagation"], PROPAGATIONS)
+        check_choice("cost_aggregation", s["cost_aggregation"], COST_AGGREGATIONS)
+        check_choice("warm_start", s["warm_start"], WARM_STARTS)
+        if s["propagation"] == "tsinf" and s["n_particles"] % s["n_model_elites"] != 0:
+            raise ValueError(
+                f"With propagation='tsinf', n_particles ({s['n_particles']}) must be a multiple of n_model_elites "
+                f"({s['n_model_elites']}), so that each particle keeps one ensemble member. Change n_particles or "
+                "n_model_elites, or use propagation='ts1'."
+            )
+        for name in ("gamma", "alpha"):
+            s[name] = check_float(name, s[name], 0.0, 1.0)
+        s["momentum"] = check_float("momentum", s["momentum"], 0.0, 1.0, max_inclusive=False)
+        s["cost_threshold"] = check_float("cost_threshold", s["cost_threshold"])
+        for name in ("dynamics_lr", "cost_lr", "reward_lr", "init_std", "max_grad_norm"):
+            s[name] = check_positive(name, s[name])
+        s["decoder_cost_weight"] = check_float("decoder_cost_weight", s["decoder_cost_weight"], minimum=0.0)
+        if s["kappa"] is not None:
+            s["kappa"] = check_float(
+                "kappa", s["kappa"], minimum=0.0, fix="Use kappa > 0 for soft LML elites, or None / 0 for hard top-k."
+            )
+        decoder_trains = s["latent_horizon"] is not None and s["decoder_gradient_steps"] > 0
+        if decoder_trains:
+            s["decoder_kappa"] = check_positive(
+                "decoder_kappa", s["decoder_kappa"],
+                fix="Decoder steps differentiate through the planner's soft elites; use decoder_gradient_steps=0 "
+                "to train no decoder.",
+            )
+        elif s["decoder_kappa"] is not None:
+            s["decoder_kappa"] = check_float("decoder_kappa", s["decoder_kappa"], minimum=0.0)
+        for name in ("reward_fn", "cost_fn"):
+            if s[name] is not None and not callable(s[name]):
+                raise ValueError(f"{name} must be None or a callable fn(obs, action, next_obs), got {s[name]!r}.")
+        check_bool("use_env_functions", s["use_env_functions"])
+        structure = s["model_structure"]
+        if not (structure is None or structure == "auto" or isinstance(structure, ModelStructure)):
+            raise ValueError(
+                f"model_structure must be 'auto', None or a sb3_cdcem.common.models.ModelStructure, got "
+                f"{structure!r}."
+            )
+        if s["policy_kwargs"] is not None and not isinstance(s["policy_kwargs"], dict):
+            raise ValueError(f"policy_kwargs must be None or a dict, got {s['policy_kwargs']!r}.")
+        if s["tensorboard_log"] is not None and not isinstance(s["tensorboard_log"], (str, pathlib.Path)):
+            raise ValueError(f"tensorboard_log must be None or a folder path, got {s['tensorboard_log']!r}.")
+        return s
 
     # ----------------------------------------------------------------------------------------------
     @classmethod
@@ -233,29 +350,14 @@ class BaseMPC(BaseAlgorithm):
                 "Flatten the observation (gymnasium.wrappers.FlattenObservation) or use a feature vector."
             )
 
-    def _validate(self) -> None:
-        """Check the settings and spaces; each problem is a ``ValueError`` that says how to fix it."""
+    def _check_env(self) -> None:
+        """Check the environment's spaces and wrappers; each problem is a ``ValueError`` that says how to fix it."""
         name = type(self).__name__
         self._check_spaces(self.observation_space, self.action_space)
         if self.env is not None and unwrap_vec_normalize(self.env) is not None:
             raise ValueError(
                 f"{name} normalises model inputs itself and plans with reward/cost functions of raw observations: "
                 "remove the VecNormalize wrapper."
-            )
-        if self.update_interval < 1:
-            raise ValueError(f"update_interval must be >= 1, got {self.update_interval}.")
-        if self.learning_starts < 0:
-            raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts}.")
-        if self.n_particles < 1:
-            raise ValueError(f"n_particles must be >= 1, got {self.n_particles}.")
-        if self.propagation == "tsinf" and self.n_particles % self.n_model_elites != 0:
-            raise ValueError(
-                f"With propagation='tsinf', n_particles ({self.n_particles}) must be a multiple of n_model_elites "
-                f"({self.n_model_elites}), so that each particle keeps one ensemble member."
-            )
-        if self.n_model_elites > self.ensemble_size:
-            raise ValueError(
-                f"n_model_elites ({self.n_model_elites}) must not exceed ensemble_size ({self.ensemble_size})."
             )
 
     def _setup_model(self) -> None:
@@ -301,7 +403,7 @@ class BaseMPC(BaseAlgorithm):
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         """Set the environment (see SB3), and take its known reward/cost functions when it offers them."""
         super().set_env(env, force_reset)
-        self._validate()
+        self._check_env()
         reward_fn, cost_fn = self._resolve_functions(self.env)
         self.policy.set_functions(
             reward_fn if self.policy.reward_model is None else None,
