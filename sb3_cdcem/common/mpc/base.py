@@ -31,6 +31,7 @@ from sb3_cdcem.common.cost_signal import (
     costs_from_infos,
 )
 from sb3_cdcem.common.models.structure import ModelStructure
+from sb3_cdcem.common.monitor import EpisodeCostTracker
 from sb3_cdcem.common.mpc.buffers import CostReplayBuffer
 from sb3_cdcem.common.mpc.env_functions import env_function, resolve_functions
 from sb3_cdcem.common.mpc.policies import MPCPolicy
@@ -57,6 +58,11 @@ class BaseMPC(BaseAlgorithm):
     The shared base of :class:`sb3_cdcem.MPCCDCEM` and :class:`sb3_cdcem.MPCCEM`. Every setting is a
     keyword-only argument *without a default*: the defaults are those of the two algorithms' signatures, each
     written once there. Every setting is checked at construction (also with ``env=None``), before any env step.
+
+    Training counters (``total_violations``, ``ep_cost_buffer``, ``_n_updates``, the update schedule) live in an
+    :class:`~sb3_cdcem.common.monitor.EpisodeCostTracker` and attributes that ``save`` / ``load`` keep, so a run
+    resumed with ``learn(..., reset_num_timesteps=False)`` keeps counting; ``reset_num_timesteps=True`` starts
+    them again.
 
     :param policy: ``"MlpPolicy"`` (or the policy class)
     :param env: the environment (gymnasium env, VecEnv or registered id); it must give ``info["cost"]``
@@ -244,6 +250,15 @@ class BaseMPC(BaseAlgorithm):
         # Whether the reward / cost are learned; fixed at the first setup and saved with the model.
         self._learn_reward: bool | None = None
         self._learn_cost: bool | None = None
+        # Counters of the run. They are created here, not in ``_setup_model``: ``load`` restores them from
+        # the saved ``__dict__`` and then calls ``_setup_model``, so a resumed run keeps counting.
+        # ``learn(reset_num_timesteps=True)`` starts them again.
+        self._cost_tracker = EpisodeCostTracker(getattr(self, "n_envs", 1), self._stats_window_size)
+        self._steps_since_update = 0
+        # Per-process state of the planner (not saved).
+        self._plans: np.ndarray | None = None
+        self._plan_times: deque[float] = deque(maxlen=100)
+        self._feasible: deque[float] = deque(maxlen=100)
         if self.env is not None:
             self._check_env()
         if _init_setup_model:
@@ -388,20 +403,35 @@ class BaseMPC(BaseAlgorithm):
         self.policy = policy.to(self.device)
         self.policy.seed = 0 if self.seed is None else int(self.seed)
         self.policy.set_functions(None if self._learn_reward else reward_fn, None if self._learn_cost else cost_fn)
-        self._episode_costs = np.zeros(self.n_envs, dtype=np.float64)
-        self.ep_cost_buffer: deque[float] = deque(maxlen=self._stats_window_size)
-        self.total_violations = 0
-        self._steps_since_update = 0
-        self._plans: np.ndarray | None = None
-        self._plan_times: deque[float] = deque(maxlen=100)
-        self._feasible: deque[float] = deque(maxlen=100)
+
+    @property
+    def cost_tracker(self) -> EpisodeCostTracker:
+        """The episodic-cost tracker of training (running sums, finished episodes' costs, violations)."""
+        return self._cost_tracker
+
+    @property
+    def total_violations(self) -> int:
+        """Training steps (summed over envs) whose cost was > 0, since the last ``learn(reset_num_timesteps=True)``."""
+        return self._cost_tracker.total_violations
+
+    @property
+    def ep_cost_buffer(self) -> deque[float]:
+        """Costs of the last ``stats_window_size`` finished training episodes (oldest first)."""
+        return self._cost_tracker.episode_costs
 
     def _resolve_functions(self, env: VecEnv | None) -> tuple[TransitionFn | None, TransitionFn | None]:
         """Known reward and cost functions: the user's keywords first, then the env's ``torch_*`` methods."""
         return resolve_functions(self.reward_fn, self.cost_fn, env, self.use_env_functions)
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
-        """Set the environment (see SB3), and take its known reward/cost functions when it offers them."""
+        """Set the environment (see SB3), and take its known reward/cost functions when it offers them.
+
+        The counters of the run (violations, finished episodes' costs, updates) are kept; only the running
+        sums of the unfinished episodes and the warm start are dropped, as the new env starts new episodes.
+
+        :param env: the new environment (same spaces)
+        :param force_reset: reset it at the next ``learn`` (SB3's meaning)
+        """
         super().set_env(env, force_reset)
         self._check_env()
         reward_fn, cost_fn = self._resolve_functions(self.env)
@@ -409,7 +439,8 @@ class BaseMPC(BaseAlgorithm):
             reward_fn if self.policy.reward_model is None else None,
             cost_fn if self.policy.cost_model is None else None,
         )
-        self._episode_costs = np.zeros(self.n_envs, dtype=np.float64)
+        self._cost_tracker.reset(self.n_envs)
+        self._plans = None
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_plans", "_plan_times", "_feasible"]
@@ -482,17 +513,27 @@ class BaseMPC(BaseAlgorithm):
         :param callback: SB3 callback(s); ``on_step`` returning False stops training
         :param log_interval: episodes between two log dumps
         :param tb_log_name: name of the TensorBoard run (default: the class name, as SB3 does)
-        :param reset_num_timesteps: reset the step counter (False continues a run)
+        :param reset_num_timesteps: start a new run: reset the step counter and the run's counters (violations,
+            episode costs, updates, the update schedule). False continues a run, also after ``load`` (pass the
+            replay buffer back with :meth:`load_replay_buffer`)
         :param progress_bar: show a progress bar (tqdm and rich)
         :return: the trained model
         """
+        env_reset = reset_num_timesteps or self._last_obs is None  # _setup_learn resets the env then
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
         )
         assert self.env is not None
         if reset_num_timesteps:
-            self._episode_costs = np.zeros(self.n_envs, dtype=np.float64)
-            self.total_violations = 0
+            # A new run: its counters start again (a resumed run, reset_num_timesteps=False, keeps them).
+            self._cost_tracker = EpisodeCostTracker(self.n_envs, self._stats_window_size)
+            self._steps_since_update = 0
+            self._n_updates = 0
+            self._plans = None
+        elif env_reset or self._cost_tracker.n_envs != self.n_envs:
+            # The env started new episodes (after load or set_env): drop the unfinished episodes' sums only.
+            self._cost_tracker.reset(self.n_envs)
+            self._plans = None
         callback.on_training_start(locals(), globals())
         while self.num_timesteps < total_timesteps:
             if not self._collect_step(callback, log_interval):
@@ -518,8 +559,7 @@ class BaseMPC(BaseAlgorithm):
         if not callback.on_step():
             return False
         self._update_info_buffer(infos, dones)
-        self.total_violations += int(np.count_nonzero(costs > 0))
-        self._episode_costs += costs
+        n_finished = len(self._cost_tracker.update(costs, dones))
         next_obs = np.array(new_obs, copy=True)
         for i, done in enumerate(dones):
             if done and infos[i].get("terminal_observation") is not None:
@@ -527,9 +567,7 @@ class BaseMPC(BaseAlgorithm):
         self.replay_buffer.add(np.asarray(self._last_obs), next_obs, actions, rewards, dones, infos)
         self._last_obs = new_obs  # type: ignore[assignment]
         self._last_episode_starts = dones
-        for i in np.flatnonzero(dones).tolist():
-            self.ep_cost_buffer.append(float(self._episode_costs[i]))
-            self._episode_costs[i] = 0.0
+        for _ in range(n_finished):
             self._episode_num += 1
             if log_interval is not None and self._episode_num % log_interval == 0:
                 self.dump_logs()
