@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
 from gymnasium import spaces
 from mpc_settings import TINY, TINY_CDCEM
 
@@ -79,3 +80,53 @@ def test_alpha_outside_unit_interval(alpha: float) -> None:
 def test_tsinf_particles_must_divide() -> None:
     with pytest.raises(ValueError, match="n_particles"):
         MPCCDCEM("MlpPolicy", "SafeHazardPoint-v0", **{**TINY_CDCEM, "n_particles": 3})
+
+
+class _NaNAt(gym.Wrapper):
+    """SafeHazardPoint-v0 whose ``at``-th step (counted over episodes, from 1) gives a NaN reward or cost."""
+
+    def __init__(self, at: int, what: str) -> None:
+        super().__init__(gym.make("SafeHazardPoint-v0", max_episode_steps=30))
+        self.at, self.what, self.t = at, what, 0
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.t += 1
+        if self.t == self.at:
+            if self.what == "reward":
+                reward = float("nan")
+            else:
+                info = {**info, "cost": float("nan")}
+        return obs, reward, terminated, truncated, info
+
+
+@pytest.mark.parametrize("algo, kwargs", [(MPCCDCEM, TINY_CDCEM), (MPCCEM, TINY)], ids=["mpc_cdcem", "mpc_cem"])
+@pytest.mark.parametrize("what, named", [("reward", "reward"), ("cost", "info['cost']")])
+def test_non_finite_reward_or_cost_refused_at_its_step(algo, kwargs, what: str, named: str, tmp_path) -> None:
+    # Learned reward and cost models (use_env_functions=False): a NaN that got in would reach their weights at
+    # the update at step 80; it arrives at step 57, after the first update (step 40).
+    model = algo("MlpPolicy", _NaNAt(57, what), seed=0, use_env_functions=False, **kwargs)
+    with pytest.raises(ValueError, match=r"num_timesteps=57, env index 0") as error:
+        model.learn(120)
+    assert named in str(error.value) and "finite" in str(error.value)
+    assert model.num_timesteps == 56 and model._n_updates == 1
+    assert model.replay_buffer.size() == 56  # the bad step never entered the replay buffer
+    for name, param in model.policy.state_dict().items():
+        assert th.isfinite(param).all(), name
+    stored = model.replay_buffer
+    assert np.isfinite(stored.rewards[:56]).all() and np.isfinite(stored.costs[:56]).all()
+    model.save(tmp_path / "model.zip")  # the model is still good to save and load
+    assert type(model).load(tmp_path / "model.zip").policy.dynamics is not None
+
+
+class _SixTuple(_Env):
+    def step(self, action):
+        obs, reward, terminated, truncated, info = super().step(action)
+        return obs, reward, info["cost"], terminated, truncated, {}
+
+
+def test_safety_gymnasium_six_tuple_names_the_adapter() -> None:
+    model = MPCCEM("MlpPolicy", _SixTuple(), **TINY)
+    with pytest.raises(ValueError, match="MPCCEM.*SafetyGymnasiumAdapter"):
+        model.learn(10)
+    assert model.num_timesteps == 0

@@ -28,7 +28,8 @@ from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 from sb3_cdcem.common.cost_signal import (
     check_box_action_space,
     check_finite_observation,
-    costs_from_infos,
+    cost_from_info,
+    explain_step_errors,
 )
 from sb3_cdcem.common.models.structure import ModelStructure
 from sb3_cdcem.common.monitor import EpisodeCostTracker
@@ -518,6 +519,8 @@ class BaseMPC(BaseAlgorithm):
             replay buffer back with :meth:`load_replay_buffer`)
         :param progress_bar: show a progress bar (tqdm and rich)
         :return: the trained model
+        :raises ValueError: when a step gives a non-finite observation, reward or ``info["cost"]`` (naming the
+            step), before that step is stored or learned from
         """
         env_reset = reset_num_timesteps or self._last_obs is None  # _setup_learn resets the env then
         total_timesteps, callback = self._setup_learn(
@@ -550,8 +553,9 @@ class BaseMPC(BaseAlgorithm):
         assert self.env is not None and self._last_obs is not None
         check_finite_observation(np.asarray(self._last_obs), "the environment's reset/step")
         actions = self._sample_action()
-        new_obs, rewards, dones, infos = self.env.step(actions)
-        costs = costs_from_infos(infos)
+        with explain_step_errors(type(self).__name__):
+            new_obs, rewards, dones, infos = self.env.step(actions)
+        costs = self._checked_step_values(np.asarray(rewards), infos)
         check_finite_observation(np.asarray(new_obs), "the environment's step")
         self.num_timesteps += self.n_envs
         self._steps_since_update += self.n_envs
@@ -572,6 +576,36 @@ class BaseMPC(BaseAlgorithm):
             if log_interval is not None and self._episode_num % log_interval == 0:
                 self.dump_logs()
         return True
+
+    def _checked_step_values(self, rewards: np.ndarray, infos: list[dict[str, Any]]) -> np.ndarray:
+        """Refuse a non-finite reward or cost at the step where it arrives, before it is stored or learned from.
+
+        :param rewards: the step's rewards ``n_envs``
+        :param infos: the step's info dicts, each with ``"cost"``
+        :return: the step's costs ``n_envs`` (float32)
+        :raises ValueError: naming the step (``num_timesteps`` counting this step), the env index and the value
+        """
+        name = type(self).__name__
+        step = self.num_timesteps + self.n_envs
+        bad = np.flatnonzero(~np.isfinite(rewards.astype(np.float64).reshape(-1)))
+        if bad.size > 0:
+            i = int(bad[0])
+            raise ValueError(
+                f"{name}: the environment returned a non-finite reward ({rewards.reshape(-1)[i]}) at step "
+                f"num_timesteps={step}, env index {i}. It was refused before entering the replay buffer or any "
+                "model update. Check the environment's reward (stable_baselines3.common.vec_env.VecCheckNan finds "
+                "the step that produces it)."
+            )
+        costs = np.zeros(len(infos), dtype=np.float32)
+        for i, info in enumerate(infos):  # one dict per env, as VecEnv gives them
+            try:
+                costs[i] = cost_from_info(info, i)
+            except ValueError as error:
+                raise ValueError(
+                    f"{name}: bad info['cost'] at step num_timesteps={step}, env index {i}. It was refused before "
+                    f"entering the replay buffer or any model update: {error}"
+                ) from error
+        return costs
 
     # ----------------------------------------------------------------------------------------------
     def train(self) -> None:
