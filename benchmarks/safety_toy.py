@@ -62,7 +62,7 @@ model.learn(60)
 model.policy.dynamics.input_normalizer.update(th.randn(100, 62))
 model.policy.dynamics.target_normalizer.update(th.randn(100, 60))
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-model._train_decoder(th.Generator().manual_seed(0))
+model.train_decoder(th.Generator().manual_seed(0))
 after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 print(json.dumps({"before_mb": before / 1024, "after_mb": after / 1024}))
 """

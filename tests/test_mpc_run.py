@@ -109,3 +109,22 @@ def test_tensorboard_keys(tmp_path) -> None:
                 "train/dynamics_val_mse", "train/cost_model_accuracy", "train/decoder_objective",
                 "planner/feasible_fraction", "time/plan_ms"):
         assert key in tags, (key, tags)
+
+
+def test_train_decoder_is_public_and_moves_only_the_decoder() -> None:
+    import torch as th
+
+    model = MPCCDCEM("MlpPolicy", "SafeHazardPoint-v0", seed=0, **{**TINY_CDCEM, "learning_rate": 1e-2})
+    with pytest.raises(ValueError, match="learn"):
+        model.train_decoder(th.Generator().manual_seed(0))  # nothing stored yet
+    model.learn(30)  # random steps only: no update yet
+    decoder = [p.detach().clone() for p in model.policy.decoder.parameters()]
+    dynamics = [p.detach().clone() for p in model.policy.dynamics.parameters()]
+    model.train_decoder(th.Generator().manual_seed(0))
+    assert any(not th.equal(a, b) for a, b in zip(decoder, model.policy.decoder.parameters()))
+    assert all(th.equal(a, b) for a, b in zip(dynamics, model.policy.dynamics.parameters()))
+    assert all(p.requires_grad for p in model.policy.dynamics.parameters())  # unfrozen again
+    cem = MPCCEM("MlpPolicy", "SafeHazardPoint-v0", seed=0, **TINY)
+    cem.learn(30)
+    with pytest.raises(ValueError, match="no decoder"):
+        cem.train_decoder(th.Generator().manual_seed(0))

@@ -634,15 +634,30 @@ class BaseMPC(BaseAlgorithm):
             )
             self.logger.record("train/reward_model_loss", rstats["reward_model_loss"])
         if policy.has_decoder and self.decoder_gradient_steps > 0:
-            self._train_decoder(gen)
+            self.train_decoder(gen)
         self._n_updates += 1
         self.logger.record("train/n_updates", self._n_updates)
         policy.set_training_mode(False)
 
-    def _train_decoder(self, generator: th.Generator) -> None:
-        """Decoder steps: solve ``z_hat`` with the differentiable planner and ascend the planned objective."""
+    def train_decoder(self, generator: th.Generator) -> None:
+        """Take ``decoder_gradient_steps`` decoder steps on replay states (the decoder part of :meth:`train`).
+
+        Each step samples ``decoder_batch_size`` observations from the replay buffer, solves the latent plan
+        ``z_hat`` with the differentiable planner (``decoder_n_samples``, ``decoder_n_elites``,
+        ``decoder_kappa``; gradient checkpointing), and ascends ``J = planned return - decoder_cost_weight *
+        planned cost`` of ``z_hat`` in the decoder's weights (clipped to ``max_grad_norm``). The dynamics, cost
+        and reward models are frozen meanwhile. Logs ``train/decoder_objective``.
+
+        :param generator: the noise generator of the planner and the rollouts (on the policy's device)
+        :raises ValueError: when the model has no decoder (``latent_horizon=None``) or the replay buffer is empty
+        """
         policy = self.policy
-        assert policy.decoder_optimizer is not None
+        if policy.decoder_optimizer is None:
+            raise ValueError(
+                f"{type(self).__name__} has no decoder to train: it plans actions directly (latent_horizon=None)."
+            )
+        if self.replay_buffer.size() == 0:
+            raise ValueError("train_decoder samples replay states: collect some steps (learn) first.")
         self._update_learning_rate(policy.decoder_optimizer)
         frozen = [m for m in (policy.dynamics, policy.cost_model, policy.reward_model) if m is not None]
         for module in frozen:
