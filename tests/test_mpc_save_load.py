@@ -34,20 +34,40 @@ def test_save_load_identical_predictions(algo, kwargs, use_env_functions: bool, 
     assert loaded.num_timesteps == model.num_timesteps + 50
 
 
-def test_load_without_env_plans_with_learned_models(tmp_path) -> None:
-    model = MPCCDCEM("MlpPolicy", "SafeHazardPoint-v0", seed=1, use_env_functions=False, **TINY_CDCEM)
+ALGOS = [(MPCCDCEM, TINY_CDCEM), (MPCCEM, TINY)]
+
+
+@pytest.mark.parametrize("algo, kwargs", ALGOS, ids=["mpc_cdcem", "mpc_cem"])
+def test_load_without_env_plans_with_learned_models(algo, kwargs, tmp_path) -> None:
+    model = algo("MlpPolicy", "SafeHazardPoint-v0", seed=1, use_env_functions=False, **kwargs)
     model.learn(60)
     model.save(tmp_path / "m.zip")
-    loaded = MPCCDCEM.load(tmp_path / "m.zip")
+    loaded = algo.load(tmp_path / "m.zip")
+    assert loaded.get_env() is None
     obs = np.zeros((1, 4), dtype=np.float32)
     np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0],
                                atol=1e-6)
 
 
-def test_load_without_env_needs_env_functions(tmp_path) -> None:
-    model = MPCCEM("MlpPolicy", "SafeHazardPoint-v0", seed=1, **TINY)
+@pytest.mark.parametrize("algo, kwargs", ALGOS, ids=["mpc_cdcem", "mpc_cem"])
+def test_load_without_env_plans_with_saved_user_functions(algo, kwargs, tmp_path) -> None:
+    # The user's reward_fn / cost_fn are settings of the model: they are saved with it (cloudpickle).
+    model = algo("MlpPolicy", "SafeHazardPoint-v0", seed=1, use_env_functions=False,
+                 reward_fn=lambda o, a, o2: -o2[..., :2].norm(dim=-1),
+                 cost_fn=lambda o, a, o2: (o2[..., :2].norm(dim=-1) < 0.45).float(), **kwargs)
+    assert model.policy.reward_model is None and model.policy.cost_model is None
     model.save(tmp_path / "m.zip")
-    loaded = MPCCEM.load(tmp_path / "m.zip")
+    loaded = algo.load(tmp_path / "m.zip")
+    obs = np.array([[-1.0, 0.0, 0.0, 0.0]], dtype=np.float32)
+    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0],
+                               atol=1e-6)
+
+
+@pytest.mark.parametrize("algo, kwargs", ALGOS, ids=["mpc_cdcem", "mpc_cem"])
+def test_load_without_env_needs_env_functions(algo, kwargs, tmp_path) -> None:
+    model = algo("MlpPolicy", "SafeHazardPoint-v0", seed=1, **kwargs)
+    model.save(tmp_path / "m.zip")
+    loaded = algo.load(tmp_path / "m.zip")
     with pytest.raises(ValueError, match="env="):
         loaded.predict(np.zeros((1, 4), dtype=np.float32))
     loaded.set_env(model.get_env())
