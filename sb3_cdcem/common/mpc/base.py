@@ -25,19 +25,45 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 
-from sb3_cdcem.common.cost_signal import check_box_action_space, check_finite_observation, costs_from_infos
+from sb3_cdcem.common.cost_signal import (
+    check_box_action_space,
+    check_finite_observation,
+    cost_from_info,
+    explain_step_errors,
+)
 from sb3_cdcem.common.models.structure import ModelStructure
+from sb3_cdcem.common.monitor import EpisodeCostTracker
 from sb3_cdcem.common.mpc.buffers import CostReplayBuffer
 from sb3_cdcem.common.mpc.env_functions import env_function, resolve_functions
 from sb3_cdcem.common.mpc.policies import MPCPolicy
 from sb3_cdcem.common.planning.cem import CEMConfig
-from sb3_cdcem.common.type_aliases import ConstraintMode, CostAggregation, Propagation, TransitionFn, WarmStart
+from sb3_cdcem.common.type_aliases import (
+    CONSTRAINT_MODES,
+    COST_AGGREGATIONS,
+    PROPAGATIONS,
+    WARM_STARTS,
+    ConstraintMode,
+    CostAggregation,
+    Propagation,
+    TransitionFn,
+    WarmStart,
+)
+from sb3_cdcem.common.validation import check_bool, check_choice, check_float, check_int, check_positive
 
 SelfBaseMPC = TypeVar("SelfBaseMPC", bound="BaseMPC")
 
 
 class BaseMPC(BaseAlgorithm):
     """Model-predictive control with a learned PETS-style ensemble and a (constrained, differentiable) CEM.
+
+    The shared base of :class:`sb3_cdcem.MPCCDCEM` and :class:`sb3_cdcem.MPCCEM`. Every setting is a
+    keyword-only argument *without a default*: the defaults are those of the two algorithms' signatures, each
+    written once there. Every setting is checked at construction (also with ``env=None``), before any env step.
+
+    Training counters (``total_violations``, ``ep_cost_buffer``, ``_n_updates``, the update schedule) live in an
+    :class:`~sb3_cdcem.common.monitor.EpisodeCostTracker` and attributes that ``save`` / ``load`` keep, so a run
+    resumed with ``learn(..., reset_num_timesteps=False)`` keeps counting; ``reset_num_timesteps=True`` starts
+    them again.
 
     :param policy: ``"MlpPolicy"`` (or the policy class)
     :param env: the environment (gymnasium env, VecEnv or registered id); it must give ``info["cost"]``
@@ -103,123 +129,230 @@ class BaseMPC(BaseAlgorithm):
         self,
         policy: str | type[MPCPolicy],
         env: GymEnv | str | None,
-        learning_rate: float | Schedule = 1e-4,
-        n_samples: int = 500,
-        n_elites: int = 50,
-        n_iterations: int = 5,
-        kappa: float | None = 1.0,
-        alpha: float = 0.3,
-        constraint_mode: ConstraintMode = "soft",
-        cost_threshold: float = 0.1,
-        momentum: float = 0.1,
-        horizon: int = 24,
-        latent_horizon: int | None = 4,
-        init_std: float = 0.5,
-        warm_start: WarmStart = "shift",
-        ensemble_size: int = 7,
-        n_model_elites: int = 5,
-        n_particles: int = 5,
-        propagation: Propagation = "tsinf",
-        cost_aggregation: CostAggregation = "mean",
-        gamma: float = 0.99,
-        buffer_size: int = 1_000_000,
-        learning_starts: int = 1000,
-        update_interval: int = 500,
-        dynamics_epochs: int = 50,
-        dynamics_batch_size: int = 512,
-        dynamics_lr: float = 1e-3,
-        cost_epochs: int = 20,
-        reward_epochs: int = 20,
-        model_batch_size: int = 256,
-        cost_lr: float = 1e-3,
-        reward_lr: float = 1e-3,
-        decoder_gradient_steps: int = 10,
-        decoder_batch_size: int = 8,
-        decoder_n_samples: int = 100,
-        decoder_n_elites: int = 10,
-        decoder_kappa: float = 1.0,
-        decoder_cost_weight: float = 1.0,
-        max_grad_norm: float = 1.0,
-        reward_fn: TransitionFn | None = None,
-        cost_fn: TransitionFn | None = None,
-        use_env_functions: bool = True,
-        model_structure: ModelStructure | str | None = "auto",
-        stats_window_size: int = 100,
-        tensorboard_log: str | None = None,
-        policy_kwargs: dict[str, Any] | None = None,
-        verbose: int = 0,
-        seed: int | None = None,
-        device: th.device | str = "auto",
-        _init_setup_model: bool = True,
+        *,
+        learning_rate: float | Schedule,
+        n_samples: int,
+        n_elites: int,
+        n_iterations: int,
+        kappa: float | None,
+        alpha: float,
+        constraint_mode: ConstraintMode,
+        cost_threshold: float,
+        momentum: float,
+        horizon: int,
+        latent_horizon: int | None,
+        init_std: float,
+        warm_start: WarmStart,
+        ensemble_size: int,
+        n_model_elites: int,
+        n_particles: int,
+        propagation: Propagation,
+        cost_aggregation: CostAggregation,
+        gamma: float,
+        buffer_size: int,
+        learning_starts: int,
+        update_interval: int,
+        dynamics_epochs: int,
+        dynamics_batch_size: int,
+        dynamics_lr: float,
+        cost_epochs: int,
+        reward_epochs: int,
+        model_batch_size: int,
+        cost_lr: float,
+        reward_lr: float,
+        decoder_gradient_steps: int,
+        decoder_batch_size: int,
+        decoder_n_samples: int,
+        decoder_n_elites: int,
+        decoder_kappa: float | None,
+        decoder_cost_weight: float,
+        max_grad_norm: float,
+        reward_fn: TransitionFn | None,
+        cost_fn: TransitionFn | None,
+        use_env_functions: bool,
+        model_structure: ModelStructure | str | None,
+        stats_window_size: int,
+        tensorboard_log: str | None,
+        policy_kwargs: dict[str, Any] | None,
+        verbose: int,
+        seed: int | None,
+        device: th.device | str,
+        _init_setup_model: bool,
     ) -> None:
+        # Every setting is checked first: before the env is made, and also when there is none.
+        settings = self._check_settings(
+            learning_rate=learning_rate, n_samples=n_samples, n_elites=n_elites, n_iterations=n_iterations,
+            kappa=kappa, alpha=alpha, constraint_mode=constraint_mode, cost_threshold=cost_threshold,
+            momentum=momentum, horizon=horizon, latent_horizon=latent_horizon, init_std=init_std,
+            warm_start=warm_start, ensemble_size=ensemble_size, n_model_elites=n_model_elites,
+            n_particles=n_particles, propagation=propagation, cost_aggregation=cost_aggregation, gamma=gamma,
+            buffer_size=buffer_size, learning_starts=learning_starts, update_interval=update_interval,
+            dynamics_epochs=dynamics_epochs, dynamics_batch_size=dynamics_batch_size, dynamics_lr=dynamics_lr,
+            cost_epochs=cost_epochs, reward_epochs=reward_epochs, model_batch_size=model_batch_size,
+            cost_lr=cost_lr, reward_lr=reward_lr, decoder_gradient_steps=decoder_gradient_steps,
+            decoder_batch_size=decoder_batch_size, decoder_n_samples=decoder_n_samples,
+            decoder_n_elites=decoder_n_elites, decoder_kappa=decoder_kappa, decoder_cost_weight=decoder_cost_weight,
+            max_grad_norm=max_grad_norm, reward_fn=reward_fn, cost_fn=cost_fn, use_env_functions=use_env_functions,
+            model_structure=model_structure, stats_window_size=stats_window_size, tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs, verbose=verbose, seed=seed,
+        )
         if env is not None:
             env = maybe_make_env(env, verbose)
             self._check_spaces(env.observation_space, env.action_space)
         super().__init__(
             policy,
             env,
-            learning_rate,
+            settings["learning_rate"],
             policy_kwargs=policy_kwargs,
-            stats_window_size=stats_window_size,
+            stats_window_size=settings["stats_window_size"],
             tensorboard_log=tensorboard_log,
-            verbose=verbose,
+            verbose=settings["verbose"],
             device=device,
             support_multi_env=True,
-            seed=seed,
+            seed=settings["seed"],
         )
-        self.planner = CEMConfig(
-            n_samples=n_samples, n_elites=n_elites, n_iterations=n_iterations, kappa=kappa, alpha=alpha,
-            constraint_mode=constraint_mode, cost_threshold=cost_threshold, momentum=momentum,
-        )
-        self.decoder_planner = CEMConfig(
-            n_samples=decoder_n_samples, n_elites=decoder_n_elites, n_iterations=n_iterations, kappa=decoder_kappa,
-            alpha=alpha, constraint_mode=constraint_mode, cost_threshold=cost_threshold, momentum=momentum,
-        )
-        if decoder_gradient_steps > 0 and latent_horizon is not None and not decoder_kappa:
-            raise ValueError(
-                "decoder_kappa must be > 0: decoder steps differentiate through the planner's soft elites."
-            )
-        self.horizon = horizon
-        self.latent_horizon = latent_horizon
-        self.init_std = init_std
-        self.warm_start = warm_start
-        self.ensemble_size = ensemble_size
-        self.n_model_elites = n_model_elites
-        self.n_particles = n_particles
-        self.propagation = propagation
-        self.cost_aggregation = cost_aggregation
-        self.gamma = gamma
-        self.buffer_size = buffer_size
-        self.learning_starts = learning_starts
-        self.update_interval = update_interval
-        self.dynamics_epochs = dynamics_epochs
-        self.dynamics_batch_size = dynamics_batch_size
-        self.dynamics_lr = dynamics_lr
-        self.cost_epochs = cost_epochs
-        self.reward_epochs = reward_epochs
-        self.model_batch_size = model_batch_size
-        self.cost_lr = cost_lr
-        self.reward_lr = reward_lr
-        self.decoder_gradient_steps = decoder_gradient_steps
-        self.decoder_batch_size = decoder_batch_size
-        self.decoder_cost_weight = decoder_cost_weight
-        self.max_grad_norm = max_grad_norm
+        planner_keys = ("n_samples", "n_elites", "n_iterations", "kappa", "alpha", "constraint_mode",
+                        "cost_threshold", "momentum")
+        self.planner = CEMConfig(**{key: settings[key] for key in planner_keys})
+        self.decoder_planner = CEMConfig(**{
+            **{key: settings[key] for key in planner_keys},
+            "n_samples": settings["decoder_n_samples"], "n_elites": settings["decoder_n_elites"],
+            "kappa": settings["decoder_kappa"],
+        })
+        self.horizon: int = settings["horizon"]
+        self.latent_horizon: int | None = settings["latent_horizon"]
+        self.init_std: float = settings["init_std"]
+        self.warm_start: WarmStart = warm_start
+        self.ensemble_size: int = settings["ensemble_size"]
+        self.n_model_elites: int = settings["n_model_elites"]
+        self.n_particles: int = settings["n_particles"]
+        self.propagation: Propagation = propagation
+        self.cost_aggregation: CostAggregation = cost_aggregation
+        self.gamma: float = settings["gamma"]
+        self.buffer_size: int = settings["buffer_size"]
+        self.learning_starts: int = settings["learning_starts"]
+        self.update_interval: int = settings["update_interval"]
+        self.dynamics_epochs: int = settings["dynamics_epochs"]
+        self.dynamics_batch_size: int = settings["dynamics_batch_size"]
+        self.dynamics_lr: float = settings["dynamics_lr"]
+        self.cost_epochs: int = settings["cost_epochs"]
+        self.reward_epochs: int = settings["reward_epochs"]
+        self.model_batch_size: int = settings["model_batch_size"]
+        self.cost_lr: float = settings["cost_lr"]
+        self.reward_lr: float = settings["reward_lr"]
+        self.decoder_gradient_steps: int = settings["decoder_gradient_steps"]
+        self.decoder_batch_size: int = settings["decoder_batch_size"]
+        self.decoder_cost_weight: float = settings["decoder_cost_weight"]
+        self.max_grad_norm: float = settings["max_grad_norm"]
         self.reward_fn = reward_fn
         self.cost_fn = cost_fn
-        self.use_env_functions = use_env_functions
-        if not (model_structure is None or model_structure == "auto" or isinstance(model_structure, ModelStructure)):
-            raise ValueError(
-                f"model_structure must be 'auto', None or a sb3_cdcem.common.models.ModelStructure, got "
-                f"{model_structure!r}."
-            )
+        self.use_env_functions = bool(use_env_functions)
         self.model_structure = model_structure
         # Whether the reward / cost are learned; fixed at the first setup and saved with the model.
         self._learn_reward: bool | None = None
         self._learn_cost: bool | None = None
+        # Counters of the run. They are created here, not in ``_setup_model``: ``load`` restores them from
+        # the saved ``__dict__`` and then calls ``_setup_model``, so a resumed run keeps counting.
+        # ``learn(reset_num_timesteps=True)`` starts them again.
+        self._cost_tracker = EpisodeCostTracker(getattr(self, "n_envs", 1), self._stats_window_size)
+        self._steps_since_update = 0
+        # Per-process state of the planner (not saved).
+        self._plans: np.ndarray | None = None
+        self._plan_times: deque[float] = deque(maxlen=100)
+        self._feasible: deque[float] = deque(maxlen=100)
         if self.env is not None:
-            self._validate()
+            self._check_env()
         if _init_setup_model:
+            if self.env is None:
+                raise ValueError(
+                    f"{type(self).__name__} needs an env to build its models (their sizes come from the spaces): "
+                    "pass env=..., or _init_setup_model=False as load() does."
+                )
             self._setup_model()
+
+    @classmethod
+    def _check_settings(cls, **settings: Any) -> dict[str, Any]:
+        """Check every constructor setting; each problem is a ``ValueError`` that names the setting and the fix.
+
+        :param settings: the constructor's keywords (all but ``policy``, ``env``, ``device``, ``_init_setup_model``)
+        :return: the settings, numbers converted to ``int`` / ``float``
+        """
+        s = dict(settings)
+        lr = s["learning_rate"]
+        if not callable(lr):
+            s["learning_rate"] = check_positive(
+                "learning_rate", lr, fix="Pass a float > 0 or a schedule fn(progress_remaining) -> float."
+            )
+        for name in ("n_samples", "n_iterations", "horizon", "ensemble_size", "n_particles", "buffer_size",
+                     "update_interval", "dynamics_epochs", "dynamics_batch_size", "cost_epochs", "reward_epochs",
+                     "model_batch_size", "decoder_batch_size", "decoder_n_samples", "stats_window_size"):
+            s[name] = check_int(name, s[name], minimum=1)
+        s["n_elites"] = check_int(
+            "n_elites", s["n_elites"], 1, s["n_samples"],
+            fix=f"Keep 1 <= n_elites <= n_samples ({s['n_samples']}); a common choice is n_samples // 10.",
+        )
+        s["decoder_n_elites"] = check_int(
+            "decoder_n_elites", s["decoder_n_elites"], 1, s["decoder_n_samples"],
+            fix=f"Keep 1 <= decoder_n_elites <= decoder_n_samples ({s['decoder_n_samples']}).",
+        )
+        s["n_model_elites"] = check_int(
+            "n_model_elites", s["n_model_elites"], 1, s["ensemble_size"],
+            fix=f"Keep 1 <= n_model_elites <= ensemble_size ({s['ensemble_size']}).",
+        )
+        if s["latent_horizon"] is not None:
+            s["latent_horizon"] = check_int(
+                "latent_horizon", s["latent_horizon"], 1, s["horizon"],
+                fix=f"Use 1 <= latent_horizon <= horizon ({s['horizon']}), or None to plan actions directly.",
+            )
+        for name in ("learning_starts", "decoder_gradient_steps", "verbose"):
+            s[name] = check_int(name, s[name], minimum=0)
+        if s["seed"] is not None:
+            s["seed"] = check_int("seed", s["seed"], minimum=0, fix="Pass a non-negative integer or None.")
+        check_choice("constraint_mode", s["constraint_mode"], CONSTRAINT_MODES)
+        check_choice("propagation", s["propagation"], PROPAGATIONS)
+        check_choice("cost_aggregation", s["cost_aggregation"], COST_AGGREGATIONS)
+        check_choice("warm_start", s["warm_start"], WARM_STARTS)
+        if s["propagation"] == "tsinf" and s["n_particles"] % s["n_model_elites"] != 0:
+            raise ValueError(
+                f"With propagation='tsinf', n_particles ({s['n_particles']}) must be a multiple of n_model_elites "
+                f"({s['n_model_elites']}), so that each particle keeps one ensemble member. Change n_particles or "
+                "n_model_elites, or use propagation='ts1'."
+            )
+        for name in ("gamma", "alpha"):
+            s[name] = check_float(name, s[name], 0.0, 1.0)
+        s["momentum"] = check_float("momentum", s["momentum"], 0.0, 1.0, max_inclusive=False)
+        s["cost_threshold"] = check_float("cost_threshold", s["cost_threshold"])
+        for name in ("dynamics_lr", "cost_lr", "reward_lr", "init_std", "max_grad_norm"):
+            s[name] = check_positive(name, s[name])
+        s["decoder_cost_weight"] = check_float("decoder_cost_weight", s["decoder_cost_weight"], minimum=0.0)
+        if s["kappa"] is not None:
+            s["kappa"] = check_float(
+                "kappa", s["kappa"], minimum=0.0, fix="Use kappa > 0 for soft LML elites, or None / 0 for hard top-k."
+            )
+        decoder_trains = s["latent_horizon"] is not None and s["decoder_gradient_steps"] > 0
+        if decoder_trains:
+            s["decoder_kappa"] = check_positive(
+                "decoder_kappa", s["decoder_kappa"],
+                fix="Decoder steps differentiate through the planner's soft elites; use decoder_gradient_steps=0 "
+                "to train no decoder.",
+            )
+        elif s["decoder_kappa"] is not None:
+            s["decoder_kappa"] = check_float("decoder_kappa", s["decoder_kappa"], minimum=0.0)
+        for name in ("reward_fn", "cost_fn"):
+            if s[name] is not None and not callable(s[name]):
+                raise ValueError(f"{name} must be None or a callable fn(obs, action, next_obs), got {s[name]!r}.")
+        check_bool("use_env_functions", s["use_env_functions"])
+        structure = s["model_structure"]
+        if not (structure is None or structure == "auto" or isinstance(structure, ModelStructure)):
+            raise ValueError(
+                f"model_structure must be 'auto', None or a sb3_cdcem.common.models.ModelStructure, got "
+                f"{structure!r}."
+            )
+        if s["policy_kwargs"] is not None and not isinstance(s["policy_kwargs"], dict):
+            raise ValueError(f"policy_kwargs must be None or a dict, got {s['policy_kwargs']!r}.")
+        if s["tensorboard_log"] is not None and not isinstance(s["tensorboard_log"], (str, pathlib.Path)):
+            raise ValueError(f"tensorboard_log must be None or a folder path, got {s['tensorboard_log']!r}.")
+        return s
 
     # ----------------------------------------------------------------------------------------------
     @classmethod
@@ -233,29 +366,14 @@ class BaseMPC(BaseAlgorithm):
                 "Flatten the observation (gymnasium.wrappers.FlattenObservation) or use a feature vector."
             )
 
-    def _validate(self) -> None:
-        """Check the settings and spaces; each problem is a ``ValueError`` that says how to fix it."""
+    def _check_env(self) -> None:
+        """Check the environment's spaces and wrappers; each problem is a ``ValueError`` that says how to fix it."""
         name = type(self).__name__
         self._check_spaces(self.observation_space, self.action_space)
         if self.env is not None and unwrap_vec_normalize(self.env) is not None:
             raise ValueError(
                 f"{name} normalises model inputs itself and plans with reward/cost functions of raw observations: "
                 "remove the VecNormalize wrapper."
-            )
-        if self.update_interval < 1:
-            raise ValueError(f"update_interval must be >= 1, got {self.update_interval}.")
-        if self.learning_starts < 0:
-            raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts}.")
-        if self.n_particles < 1:
-            raise ValueError(f"n_particles must be >= 1, got {self.n_particles}.")
-        if self.propagation == "tsinf" and self.n_particles % self.n_model_elites != 0:
-            raise ValueError(
-                f"With propagation='tsinf', n_particles ({self.n_particles}) must be a multiple of n_model_elites "
-                f"({self.n_model_elites}), so that each particle keeps one ensemble member."
-            )
-        if self.n_model_elites > self.ensemble_size:
-            raise ValueError(
-                f"n_model_elites ({self.n_model_elites}) must not exceed ensemble_size ({self.ensemble_size})."
             )
 
     def _setup_model(self) -> None:
@@ -286,28 +404,44 @@ class BaseMPC(BaseAlgorithm):
         self.policy = policy.to(self.device)
         self.policy.seed = 0 if self.seed is None else int(self.seed)
         self.policy.set_functions(None if self._learn_reward else reward_fn, None if self._learn_cost else cost_fn)
-        self._episode_costs = np.zeros(self.n_envs, dtype=np.float64)
-        self.ep_cost_buffer: deque[float] = deque(maxlen=self._stats_window_size)
-        self.total_violations = 0
-        self._steps_since_update = 0
-        self._plans: np.ndarray | None = None
-        self._plan_times: deque[float] = deque(maxlen=100)
-        self._feasible: deque[float] = deque(maxlen=100)
+
+    @property
+    def cost_tracker(self) -> EpisodeCostTracker:
+        """The episodic-cost tracker of training (running sums, finished episodes' costs, violations)."""
+        return self._cost_tracker
+
+    @property
+    def total_violations(self) -> int:
+        """Training steps (summed over envs) whose cost was > 0, since the last ``learn(reset_num_timesteps=True)``."""
+        return self._cost_tracker.total_violations
+
+    @property
+    def ep_cost_buffer(self) -> deque[float]:
+        """Costs of the last ``stats_window_size`` finished training episodes (oldest first)."""
+        return self._cost_tracker.episode_costs
 
     def _resolve_functions(self, env: VecEnv | None) -> tuple[TransitionFn | None, TransitionFn | None]:
         """Known reward and cost functions: the user's keywords first, then the env's ``torch_*`` methods."""
         return resolve_functions(self.reward_fn, self.cost_fn, env, self.use_env_functions)
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
-        """Set the environment (see SB3), and take its known reward/cost functions when it offers them."""
+        """Set the environment (see SB3), and take its known reward/cost functions when it offers them.
+
+        The counters of the run (violations, finished episodes' costs, updates) are kept; only the running
+        sums of the unfinished episodes and the warm start are dropped, as the new env starts new episodes.
+
+        :param env: the new environment (same spaces)
+        :param force_reset: reset it at the next ``learn`` (SB3's meaning)
+        """
         super().set_env(env, force_reset)
-        self._validate()
+        self._check_env()
         reward_fn, cost_fn = self._resolve_functions(self.env)
         self.policy.set_functions(
             reward_fn if self.policy.reward_model is None else None,
             cost_fn if self.policy.cost_model is None else None,
         )
-        self._episode_costs = np.zeros(self.n_envs, dtype=np.float64)
+        self._cost_tracker.reset(self.n_envs)
+        self._plans = None
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_plans", "_plan_times", "_feasible"]
@@ -380,17 +514,29 @@ class BaseMPC(BaseAlgorithm):
         :param callback: SB3 callback(s); ``on_step`` returning False stops training
         :param log_interval: episodes between two log dumps
         :param tb_log_name: name of the TensorBoard run (default: the class name, as SB3 does)
-        :param reset_num_timesteps: reset the step counter (False continues a run)
+        :param reset_num_timesteps: start a new run: reset the step counter and the run's counters (violations,
+            episode costs, updates, the update schedule). False continues a run, also after ``load`` (pass the
+            replay buffer back with :meth:`load_replay_buffer`)
         :param progress_bar: show a progress bar (tqdm and rich)
         :return: the trained model
+        :raises ValueError: when a step gives a non-finite observation, reward or ``info["cost"]`` (naming the
+            step), before that step is stored or learned from
         """
+        env_reset = reset_num_timesteps or self._last_obs is None  # _setup_learn resets the env then
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
         )
         assert self.env is not None
         if reset_num_timesteps:
-            self._episode_costs = np.zeros(self.n_envs, dtype=np.float64)
-            self.total_violations = 0
+            # A new run: its counters start again (a resumed run, reset_num_timesteps=False, keeps them).
+            self._cost_tracker = EpisodeCostTracker(self.n_envs, self._stats_window_size)
+            self._steps_since_update = 0
+            self._n_updates = 0
+            self._plans = None
+        elif env_reset or self._cost_tracker.n_envs != self.n_envs:
+            # The env started new episodes (after load or set_env): drop the unfinished episodes' sums only.
+            self._cost_tracker.reset(self.n_envs)
+            self._plans = None
         callback.on_training_start(locals(), globals())
         while self.num_timesteps < total_timesteps:
             if not self._collect_step(callback, log_interval):
@@ -407,8 +553,9 @@ class BaseMPC(BaseAlgorithm):
         assert self.env is not None and self._last_obs is not None
         check_finite_observation(np.asarray(self._last_obs), "the environment's reset/step")
         actions = self._sample_action()
-        new_obs, rewards, dones, infos = self.env.step(actions)
-        costs = costs_from_infos(infos)
+        with explain_step_errors(type(self).__name__):
+            new_obs, rewards, dones, infos = self.env.step(actions)
+        costs = self._checked_step_values(np.asarray(rewards), infos)
         check_finite_observation(np.asarray(new_obs), "the environment's step")
         self.num_timesteps += self.n_envs
         self._steps_since_update += self.n_envs
@@ -416,8 +563,7 @@ class BaseMPC(BaseAlgorithm):
         if not callback.on_step():
             return False
         self._update_info_buffer(infos, dones)
-        self.total_violations += int(np.count_nonzero(costs > 0))
-        self._episode_costs += costs
+        n_finished = len(self._cost_tracker.update(costs, dones))
         next_obs = np.array(new_obs, copy=True)
         for i, done in enumerate(dones):
             if done and infos[i].get("terminal_observation") is not None:
@@ -425,13 +571,41 @@ class BaseMPC(BaseAlgorithm):
         self.replay_buffer.add(np.asarray(self._last_obs), next_obs, actions, rewards, dones, infos)
         self._last_obs = new_obs  # type: ignore[assignment]
         self._last_episode_starts = dones
-        for i in np.flatnonzero(dones).tolist():
-            self.ep_cost_buffer.append(float(self._episode_costs[i]))
-            self._episode_costs[i] = 0.0
+        for _ in range(n_finished):
             self._episode_num += 1
             if log_interval is not None and self._episode_num % log_interval == 0:
                 self.dump_logs()
         return True
+
+    def _checked_step_values(self, rewards: np.ndarray, infos: list[dict[str, Any]]) -> np.ndarray:
+        """Refuse a non-finite reward or cost at the step where it arrives, before it is stored or learned from.
+
+        :param rewards: the step's rewards ``n_envs``
+        :param infos: the step's info dicts, each with ``"cost"``
+        :return: the step's costs ``n_envs`` (float32)
+        :raises ValueError: naming the step (``num_timesteps`` counting this step), the env index and the value
+        """
+        name = type(self).__name__
+        step = self.num_timesteps + self.n_envs
+        bad = np.flatnonzero(~np.isfinite(rewards.astype(np.float64).reshape(-1)))
+        if bad.size > 0:
+            i = int(bad[0])
+            raise ValueError(
+                f"{name}: the environment returned a non-finite reward ({rewards.reshape(-1)[i]}) at step "
+                f"num_timesteps={step}, env index {i}. It was refused before entering the replay buffer or any "
+                "model update. Check the environment's reward (stable_baselines3.common.vec_env.VecCheckNan finds "
+                "the step that produces it)."
+            )
+        costs = np.zeros(len(infos), dtype=np.float32)
+        for i, info in enumerate(infos):  # one dict per env, as VecEnv gives them
+            try:
+                costs[i] = cost_from_info(info, i)
+            except ValueError as error:
+                raise ValueError(
+                    f"{name}: bad info['cost'] at step num_timesteps={step}, env index {i}. It was refused before "
+                    f"entering the replay buffer or any model update: {error}"
+                ) from error
+        return costs
 
     # ----------------------------------------------------------------------------------------------
     def train(self) -> None:
@@ -460,15 +634,30 @@ class BaseMPC(BaseAlgorithm):
             )
             self.logger.record("train/reward_model_loss", rstats["reward_model_loss"])
         if policy.has_decoder and self.decoder_gradient_steps > 0:
-            self._train_decoder(gen)
+            self.train_decoder(gen)
         self._n_updates += 1
         self.logger.record("train/n_updates", self._n_updates)
         policy.set_training_mode(False)
 
-    def _train_decoder(self, generator: th.Generator) -> None:
-        """Decoder steps: solve ``z_hat`` with the differentiable planner and ascend the planned objective."""
+    def train_decoder(self, generator: th.Generator) -> None:
+        """Take ``decoder_gradient_steps`` decoder steps on replay states (the decoder part of :meth:`train`).
+
+        Each step samples ``decoder_batch_size`` observations from the replay buffer, solves the latent plan
+        ``z_hat`` with the differentiable planner (``decoder_n_samples``, ``decoder_n_elites``,
+        ``decoder_kappa``; gradient checkpointing), and ascends ``J = planned return - decoder_cost_weight *
+        planned cost`` of ``z_hat`` in the decoder's weights (clipped to ``max_grad_norm``). The dynamics, cost
+        and reward models are frozen meanwhile. Logs ``train/decoder_objective``.
+
+        :param generator: the noise generator of the planner and the rollouts (on the policy's device)
+        :raises ValueError: when the model has no decoder (``latent_horizon=None``) or the replay buffer is empty
+        """
         policy = self.policy
-        assert policy.decoder_optimizer is not None
+        if policy.decoder_optimizer is None:
+            raise ValueError(
+                f"{type(self).__name__} has no decoder to train: it plans actions directly (latent_horizon=None)."
+            )
+        if self.replay_buffer.size() == 0:
+            raise ValueError("train_decoder samples replay states: collect some steps (learn) first.")
         self._update_learning_rate(policy.decoder_optimizer)
         frozen = [m for m in (policy.dynamics, policy.cost_model, policy.reward_model) if m is not None]
         for module in frozen:
