@@ -57,10 +57,17 @@ def test_state_dict_round_trip(method: str) -> None:
     "kwargs, match",
     [
         ({"cost_limit": -1.0}, "cost_limit"),
-        ({"cost_limit": 1.0, "method": "foo"}, "update rule"),
-        ({"cost_limit": 1.0, "lr": 0.0}, "learning rate"),
-        ({"cost_limit": 1.0, "init_value": -0.1}, "initial"),
-        ({"cost_limit": 1.0, "pid_kp": -1.0}, "PID gains"),
+        ({"cost_limit": float("nan")}, "cost_limit"),
+        ({"cost_limit": 1.0, "method": "foo"}, "method"),
+        ({"cost_limit": 1.0, "lr": 0.0}, "lr"),
+        ({"cost_limit": 1.0, "lr": float("nan")}, "lr"),
+        ({"cost_limit": 1.0, "init_value": -0.1}, "init_value"),
+        ({"cost_limit": 1.0, "pid_kp": -1.0}, "pid_kp"),
+        ({"cost_limit": 1.0, "pid_ki": float("nan")}, "pid_ki"),
+        ({"cost_limit": 1.0, "pid_kd": float("inf")}, "pid_kd"),
+        ({"cost_limit": 1.0, "upper_bound": 0.0001}, "upper_bound"),
+        ({"cost_limit": 1.0, "pid_delta_p_ema_alpha": 1.0}, "pid_delta_p_ema_alpha"),
+        ({"cost_limit": 1.0, "pid_d_delay": 0}, "pid_d_delay"),
     ],
 )
 def test_bad_arguments(kwargs: dict, match: str) -> None:

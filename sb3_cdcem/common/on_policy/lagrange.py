@@ -21,6 +21,7 @@ from typing import Any
 import torch as th
 
 from sb3_cdcem.common.type_aliases import LAGRANGE_METHODS, LagrangeMethod
+from sb3_cdcem.common.validation import check_choice, check_float, check_int, check_positive
 
 
 class LagrangeMultiplier:
@@ -54,26 +55,26 @@ class LagrangeMultiplier:
         pid_delta_d_ema_alpha: float = 0.0,
         pid_d_delay: int = 1,
     ):
-        if not (math.isfinite(cost_limit) and cost_limit >= 0):
-            raise ValueError(
-                f"cost_limit must be a finite number >= 0 (a budget on the episodic cost), got {cost_limit}."
-            )
-        if method not in LAGRANGE_METHODS:
-            raise ValueError(f"Unknown Lagrange update rule {method!r}: use 'gradient' or 'pid'.")
-        if init_value < 0:
-            raise ValueError(f"The initial Lagrange multiplier must be >= 0, got {init_value}.")
-        if lr <= 0:
-            raise ValueError(f"The Lagrange multiplier learning rate must be > 0, got {lr}.")
-        if upper_bound is not None and upper_bound < init_value:
-            raise ValueError(f"upper_bound ({upper_bound}) must be >= init_value ({init_value}) or None.")
-        if min(pid_kp, pid_ki, pid_kd) < 0:
-            raise ValueError(f"PID gains must be >= 0, got Kp={pid_kp}, Ki={pid_ki}, Kd={pid_kd}.")
-        for name, alpha in (("pid_delta_p_ema_alpha", pid_delta_p_ema_alpha),
-                            ("pid_delta_d_ema_alpha", pid_delta_d_ema_alpha)):
-            if not 0.0 <= alpha < 1.0:
-                raise ValueError(f"{name} must lie in [0, 1), got {alpha}.")
-        if pid_d_delay < 1:
-            raise ValueError(f"pid_d_delay must be >= 1, got {pid_d_delay}.")
+        cost_limit = check_float("cost_limit", cost_limit, 0.0,
+                                 fix="It is the budget on the expected episodic cost, e.g. 25.0.")
+        method = check_choice("method", method, LAGRANGE_METHODS,
+                              fix="Use 'gradient' (dual gradient ascent) or 'pid' (Stooke et al. 2020).")
+        init_value = check_float("init_value", init_value, 0.0,
+                                 fix="The initial Lagrange multiplier must be >= 0 (OmniSafe: 0.001).")
+        lr = check_positive("lr", lr, fix="It is the Adam learning rate of the multiplier (OmniSafe: 0.035).")
+        if upper_bound is not None:
+            upper_bound = check_float("upper_bound", upper_bound, init_value,
+                                      fix=f"Pass a bound >= init_value ({init_value}) or None (unbounded).")
+        pid_kp, pid_ki, pid_kd = (
+            check_float(name, gain, 0.0, fix="PID gains must be finite and >= 0 (defaults 0.1, 0.01, 0.01).")
+            for name, gain in (("pid_kp", pid_kp), ("pid_ki", pid_ki), ("pid_kd", pid_kd))
+        )
+        pid_delta_p_ema_alpha, pid_delta_d_ema_alpha = (
+            check_float(name, alpha, 0.0, 1.0, max_inclusive=False, fix="Use 0 for no smoothing.")
+            for name, alpha in (("pid_delta_p_ema_alpha", pid_delta_p_ema_alpha),
+                                ("pid_delta_d_ema_alpha", pid_delta_d_ema_alpha))
+        )
+        pid_d_delay = check_int("pid_d_delay", pid_d_delay, 1, fix="Use 1 to compare with the previous update.")
         self.cost_limit = float(cost_limit)
         self.method: LagrangeMethod = method
         self.upper_bound = upper_bound
