@@ -11,16 +11,16 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.distributions import DiagGaussianDistribution
-from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import explained_variance
 from torch.nn import functional as F
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
-from sb3_cdcem.common.on_policy.base import ConstrainedOnPolicyMixin, check_action_space
+from sb3_cdcem.common.on_policy.base import ConstrainedOnPolicyAlgorithm
 from sb3_cdcem.common.on_policy.policies import CostActorCriticPolicy
 from sb3_cdcem.common.utils import conjugate_gradient
+from sb3_cdcem.common.validation import check_bool, check_float, check_int, check_positive
 from sb3_cdcem.cpo.policies import MlpPolicy
 
 SelfCPO = TypeVar("SelfCPO", bound="CPO")
@@ -187,12 +187,13 @@ def cpo_line_search(
     return LineSearchResult(0.0, max_backtracks, 0.0, 0.0, 0.0)
 
 
-class CPO(ConstrainedOnPolicyMixin, OnPolicyAlgorithm):  # type: ignore[misc]
-    """Constrained Policy Optimization (Achiam et al. 2017).
+class CPO(ConstrainedOnPolicyAlgorithm):
+    """Constrained Policy Optimization (Achiam, Held, Tamar and Abbeel 2017).
 
-    Each iteration collects a rollout, linearises the reward and cost surrogates around the current
-    policy (gradients ``g`` and ``b``), approximates the Fisher matrix ``H`` by Hessian-vector products of
-    the mean KL, solves ``H^-1 g`` and ``H^-1 b`` by conjugate gradient, takes the step of
+    J. Achiam, D. Held, A. Tamar, P. Abbeel, "Constrained Policy Optimization", ICML 2017
+    (arXiv:1705.10528). Each iteration collects a rollout, linearises the reward and cost surrogates around
+    the current policy (gradients ``g`` and ``b``), approximates the Fisher matrix ``H`` by Hessian-vector
+    products of the mean KL, solves ``H^-1 g`` and ``H^-1 b`` by conjugate gradient, takes the step of
     :func:`cpo_step_direction` (including the infeasible-recovery case) and backtracks it with
     :func:`cpo_line_search`. The reward and cost critics are then fitted by Adam.
 
@@ -201,33 +202,36 @@ class CPO(ConstrainedOnPolicyMixin, OnPolicyAlgorithm):  # type: ignore[misc]
     expected episode length: dividing by ``T`` puts ``c`` in the units of the per-step cost surrogate
     ``mean(ratio * A_c)`` whose gradient is ``b``.
 
+    Every setting is checked when the model is built (a ``ValueError`` names the setting).
+
     :param policy: policy class or ``"MlpPolicy"`` (a :class:`CostActorCriticPolicy`)
     :param env: environment (or its id); it must put the per-step cost in ``info["cost"]``
-    :param cost_limit: budget ``d`` on the expected (undiscounted) episodic cost, default 25 (OmniSafe)
-    :param learning_rate: Adam learning rate of the two critics
-    :param n_steps: steps per env per rollout
-    :param batch_size: mini-batch size of the critic fit
-    :param n_critic_epochs: epochs of the critic fit per rollout
-    :param gamma: discount of the rewards
-    :param gae_lambda: GAE lambda of the reward advantages
-    :param cost_gamma: discount of the costs (``None``: ``gamma``)
-    :param cost_gae_lambda: GAE lambda of the cost advantages (``None``: ``gae_lambda``)
-    :param target_kl: trust-region size ``delta`` of the mean KL (default 0.01)
-    :param cg_iters: conjugate-gradient iterations (default 15)
-    :param cg_damping: damping added to the Fisher-vector products (default 0.1)
-    :param line_search_max_iter: number of line-search fractions tried
-    :param line_search_shrinking_factor: shrink factor of the line search
+    :param cost_limit: budget ``d`` on the expected (undiscounted) episodic cost, finite and ``>= 0``,
+        default 25 (OmniSafe)
+    :param learning_rate: Adam learning rate of the two critics (``> 0``, or a schedule)
+    :param n_steps: steps per env per rollout (``>= 1``)
+    :param batch_size: mini-batch size of the critic fit (``>= 1``)
+    :param n_critic_epochs: epochs of the critic fit per rollout (``>= 1``)
+    :param gamma: discount of the rewards, in ``[0, 1]``
+    :param gae_lambda: GAE lambda of the reward advantages, in ``[0, 1]``
+    :param cost_gamma: discount of the costs, in ``[0, 1]`` (``None``: ``gamma``)
+    :param cost_gae_lambda: GAE lambda of the cost advantages, in ``[0, 1]`` (``None``: ``gae_lambda``)
+    :param target_kl: trust-region size ``delta`` of the mean KL, ``> 0`` (default 0.01)
+    :param cg_iters: conjugate-gradient iterations, ``>= 1`` (default 15)
+    :param cg_damping: damping added to the Fisher-vector products, ``> 0`` (default 0.1)
+    :param line_search_max_iter: number of line-search fractions tried (``>= 1``)
+    :param line_search_shrinking_factor: shrink factor of the line search, in ``(0, 1)``
     :param normalize_advantage: standardise the reward advantages
     :param normalize_cost_advantage: standardise the cost advantages too (OmniSafe's default
         ``standardized_cost_adv: True``); ``False`` only centres them, so that the cost surrogate's gradient
         ``b`` keeps the units of ``c``. Standardised, ``b`` is larger by ``1 / std(A_c)`` and the linearised
         constraint binds earlier: on ``SafeHazardPoint-v0`` the centred version left one seed of three at the
         hazard's edge (return 0.76), the standardised one reaches the goal (9.74)
-    :param vf_coef: weight of the reward critic's loss
-    :param cost_vf_coef: weight of the cost critic's loss (``None``: ``vf_coef``)
-    :param max_grad_norm: gradient-norm clip of the critic updates
-    :param expected_episode_length: episode length ``T`` (``None``: mean Monitor episode length, else the env
-        spec's ``max_episode_steps``, else ``n_steps``)
+    :param vf_coef: weight of the reward critic's loss (``>= 0``)
+    :param cost_vf_coef: weight of the cost critic's loss (``>= 0``; ``None``: ``vf_coef``)
+    :param max_grad_norm: gradient-norm clip of the critic updates (``> 0``)
+    :param expected_episode_length: episode length ``T`` (``>= 1``; ``None``: mean Monitor episode length,
+        else the env spec's ``max_episode_steps``, else ``n_steps``)
     :param rollout_buffer_class: a :class:`CostRolloutBuffer` subclass (``None``: CostRolloutBuffer)
     :param rollout_buffer_kwargs: extra keyword arguments of the buffer
     :param stats_window_size: episodes averaged in the rollout logs
@@ -240,13 +244,13 @@ class CPO(ConstrainedOnPolicyMixin, OnPolicyAlgorithm):  # type: ignore[misc]
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
-    policy: CostActorCriticPolicy
-    uses_lagrange_multiplier = False
+    uses_lagrange_multiplier: ClassVar[bool] = False
+    supported_action_space_types: ClassVar[tuple[type[spaces.Space], ...]] = (spaces.Box, spaces.Discrete)
 
     def __init__(
         self,
         policy: str | type[CostActorCriticPolicy],
-        env: GymEnv | str,
+        env: GymEnv | str | None,
         cost_limit: float = 25.0,
         learning_rate: float | Schedule = 1e-3,
         n_steps: int = 2048,
@@ -277,6 +281,22 @@ class CPO(ConstrainedOnPolicyMixin, OnPolicyAlgorithm):  # type: ignore[misc]
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
+        self.batch_size = check_int("batch_size", batch_size, 1, fix="It is the critic fit's mini-batch size.")
+        self.n_critic_epochs = check_int("n_critic_epochs", n_critic_epochs, 1,
+                                         fix="It is the number of critic-fit epochs per rollout (e.g. 10).")
+        self.target_kl = check_positive("target_kl", target_kl,
+                                        fix="It is the trust-region size delta of the mean KL (e.g. 0.01).")
+        self.cg_iters = check_int("cg_iters", cg_iters, 1, fix="It is the number of conjugate-gradient iterations.")
+        self.cg_damping = check_positive("cg_damping", cg_damping,
+                                         fix="It keeps the Fisher-vector products positive definite (e.g. 0.1).")
+        self.line_search_max_iter = check_int("line_search_max_iter", line_search_max_iter, 1,
+                                              fix="It is the number of step fractions tried (e.g. 15).")
+        self.line_search_shrinking_factor = check_float(
+            "line_search_shrinking_factor", line_search_shrinking_factor, 0.0, 1.0, min_inclusive=False,
+            max_inclusive=False, fix="Each backtrack multiplies the step by it (e.g. 0.8).")
+        self.normalize_advantage = check_bool("normalize_advantage", normalize_advantage)
+        self.normalize_cost_advantage = check_bool("normalize_cost_advantage", normalize_cost_advantage)
+        self.last_nu = 0.0
         super().__init__(
             policy,
             env,
@@ -289,46 +309,26 @@ class CPO(ConstrainedOnPolicyMixin, OnPolicyAlgorithm):  # type: ignore[misc]
             max_grad_norm=max_grad_norm,
             use_sde=False,
             sde_sample_freq=-1,
+            cost_limit=cost_limit,
+            cost_gamma=cost_gamma,
+            cost_gae_lambda=cost_gae_lambda,
+            cost_vf_coef=cost_vf_coef,
+            expected_episode_length=expected_episode_length,
             rollout_buffer_class=rollout_buffer_class,
             rollout_buffer_kwargs=rollout_buffer_kwargs,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
             verbose=verbose,
-            device=device,
             seed=seed,
+            device=device,
             _init_setup_model=False,
-            supported_action_spaces=None,
         )
-        if getattr(self, "action_space", None) is not None:
-            check_action_space(self.action_space, "CPO", (spaces.Box, spaces.Discrete))
-        checks = {"target_kl": target_kl, "batch_size": batch_size, "cg_iters": cg_iters,
-                  "line_search_max_iter": line_search_max_iter, "n_critic_epochs": n_critic_epochs}
-        for name, value in checks.items():
-            if not value > 0:
-                raise ValueError(f"{name} must be > 0, got {value}.")
-        if cg_damping < 0:
-            raise ValueError(f"cg_damping must be >= 0, got {cg_damping}.")
-        if not 0.0 < line_search_shrinking_factor < 1.0:
-            raise ValueError(f"line_search_shrinking_factor must lie in (0, 1), got {line_search_shrinking_factor}.")
-        self.batch_size = batch_size
-        self.n_critic_epochs = n_critic_epochs
-        self.target_kl = target_kl
-        self.cg_iters = cg_iters
-        self.cg_damping = cg_damping
-        self.line_search_max_iter = line_search_max_iter
-        self.line_search_shrinking_factor = line_search_shrinking_factor
-        self.normalize_advantage = normalize_advantage
-        self.normalize_cost_advantage = normalize_cost_advantage
-        self.cost_vf_coef = vf_coef if cost_vf_coef is None else float(cost_vf_coef)
-        self.last_nu = 0.0
-        self._init_constraint(cost_limit, cost_gamma, cost_gae_lambda, expected_episode_length, None)
         if _init_setup_model:
             self._setup_model()
 
     def _setup_model(self) -> None:
         super()._setup_model()
-        self._setup_constraint()
         if self.policy.use_sde:
             raise ValueError("CPO does not support gSDE (use_sde); use the default Gaussian policy.")
         # The actor moves by the natural-gradient step; Adam only fits the critics.
@@ -353,7 +353,7 @@ class CPO(ConstrainedOnPolicyMixin, OnPolicyAlgorithm):  # type: ignore[misc]
         episode_cost = self.rollout_episode_cost()
         c = (episode_cost - self.cost_limit) / self._episode_length_estimate()
 
-        data = next(self.rollout_buffer.get(batch_size=None))
+        data = next(self.cost_rollout_buffer.get(batch_size=None))
         obs = data.observations
         actions = data.actions.long().flatten() if isinstance(self.action_space, spaces.Discrete) else data.actions
         adv_r = data.advantages
@@ -407,7 +407,7 @@ class CPO(ConstrainedOnPolicyMixin, OnPolicyAlgorithm):  # type: ignore[misc]
         value_losses, cost_value_losses = self._fit_critics()
         self._n_updates += 1
 
-        rb = self.rollout_buffer
+        rb = self.cost_rollout_buffer
         self.logger.record("train/cpo_case", case)
         self.logger.record("train/step_size", result.step_fraction)
         self.logger.record("train/step_norm", result.step_fraction * float(direction.norm()))
@@ -431,7 +431,7 @@ class CPO(ConstrainedOnPolicyMixin, OnPolicyAlgorithm):  # type: ignore[misc]
         cost_value_losses: list[float] = []
         critic_params = self.policy.critic_parameters()
         for _ in range(self.n_critic_epochs):
-            for data in self.rollout_buffer.get(self.batch_size):
+            for data in self.cost_rollout_buffer.get(self.batch_size):
                 values = self.policy.predict_values(data.observations).flatten()
                 cost_values = self.policy.predict_cost_values(data.observations).flatten()
                 value_loss = F.mse_loss(data.returns, values)

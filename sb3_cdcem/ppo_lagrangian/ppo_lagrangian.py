@@ -2,65 +2,75 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3 import PPO
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import explained_variance
+from stable_baselines3.common.utils import FloatSchedule, explained_variance
 from torch.nn import functional as F
 
-from sb3_cdcem.common.on_policy.base import ConstrainedOnPolicyMixin
+from sb3_cdcem.common.on_policy.base import ConstrainedOnPolicyAlgorithm, check_schedule
 from sb3_cdcem.common.on_policy.policies import CostActorCriticPolicy
-from sb3_cdcem.common.type_aliases import LagrangeMethod
+from sb3_cdcem.common.type_aliases import LAGRANGE_METHODS, LagrangeMethod
+from sb3_cdcem.common.validation import check_bool, check_choice, check_int, check_positive
 from sb3_cdcem.ppo_lagrangian.policies import MlpPolicy
 
 SelfPPOLagrangian = TypeVar("SelfPPOLagrangian", bound="PPOLagrangian")
 
 
-class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):  # type: ignore[misc]
-    """PPO with a Lagrange multiplier on the expected episodic cost (PPO-Lag of Ray et al. 2019 / OmniSafe).
+class PPOLagrangian(ConstrainedOnPolicyAlgorithm):
+    """PPO with a Lagrange multiplier on the expected episodic cost (PPO-Lag).
+
+    A. Ray, J. Achiam, D. Amodei, "Benchmarking Safe Exploration in Deep Reinforcement Learning", OpenAI
+    2019 (PPO-Lagrangian, here with OmniSafe's defaults); the ``"pid"`` update of the multiplier is the PID
+    Lagrangian of A. Stooke, J. Achiam, P. Abbeel, "Responsive Safety in Reinforcement Learning by PID
+    Lagrangian Methods", ICML 2020 (arXiv:2007.03964).
 
     Solves ``max_pi J_r(pi)  s.t.  J_c(pi) <= cost_limit`` by the saddle point of
     ``J_r - lambda (J_c - cost_limit)``: once per rollout the multiplier is updated from that rollout's
     mean episodic cost, then PPO's clipped objective is optimised on the advantage
     ``(A_r - lambda A_c) / (1 + lambda)``, and a cost critic is fitted beside the reward critic.
-    Every PPO argument keeps the meaning it has in :class:`stable_baselines3.PPO`; the new ones:
+    The policy step is SB3 PPO's (clipped surrogate, value clipping, early stop on ``target_kl``, the same
+    mini-batches); every PPO argument keeps the meaning it has in :class:`stable_baselines3.PPO`. Every
+    setting is checked when the model is built (a ``ValueError`` names the setting). The new ones:
 
     :param policy: policy class or ``"MlpPolicy"`` (a :class:`CostActorCriticPolicy`)
     :param env: environment (or its id); it must put the per-step cost in ``info["cost"]``
-    :param cost_limit: budget ``d`` on the expected (undiscounted) episodic cost, default 25 (OmniSafe)
+    :param cost_limit: budget ``d`` on the expected (undiscounted) episodic cost, finite and ``>= 0``,
+        default 25 (OmniSafe)
     :param lagrange_method: ``"gradient"`` (Adam ascent on ``J_c - d``) or ``"pid"`` (Stooke et al. 2020)
     :param lagrange_kwargs: keyword arguments of :class:`sb3_cdcem.common.on_policy.lagrange.LagrangeMultiplier`
-        (``init_value`` 0.001, ``lr`` 0.035, ``upper_bound``, ``pid_kp`` 0.1, ``pid_ki`` 0.01, ``pid_kd`` 0.01, ...)
-    :param cost_gamma: discount of the costs (``None``: ``gamma``)
-    :param cost_gae_lambda: GAE lambda of the cost advantages (``None``: ``gae_lambda``)
-    :param cost_vf_coef: weight of the cost critic's loss (``None``: ``vf_coef``)
+        (``init_value`` 0.001, ``lr`` 0.035, ``upper_bound``, ``pid_kp`` 0.1, ``pid_ki`` 0.01, ``pid_kd`` 0.01, ...);
+        the update rule is ``lagrange_method``, not a key here
+    :param cost_gamma: discount of the costs, in ``[0, 1]`` (``None``: ``gamma``)
+    :param cost_gae_lambda: GAE lambda of the cost advantages, in ``[0, 1]`` (``None``: ``gae_lambda``)
+    :param cost_vf_coef: weight of the cost critic's loss, ``>= 0`` (``None``: ``vf_coef``)
     :param normalize_cost_advantage: standardise the cost advantages per mini-batch (like the rewards')
     :param expected_episode_length: episode length used by the no-finished-episode fallback of the episodic
-        cost estimate (``None``: mean Monitor episode length, else the env spec's ``max_episode_steps``, else
-        ``n_steps``)
-    :param learning_rate: see SB3 PPO
-    :param n_steps: see SB3 PPO
-    :param batch_size: see SB3 PPO
-    :param n_epochs: see SB3 PPO
-    :param gamma: see SB3 PPO
-    :param gae_lambda: see SB3 PPO
-    :param clip_range: see SB3 PPO
-    :param clip_range_vf: see SB3 PPO (applied to both critics)
+        cost estimate (``>= 1``; ``None``: mean Monitor episode length, else the env spec's
+        ``max_episode_steps``, else ``n_steps``)
+    :param learning_rate: see SB3 PPO (``> 0``, or a schedule)
+    :param n_steps: see SB3 PPO (``>= 1``)
+    :param batch_size: see SB3 PPO (``>= 1``; ``>= 2`` with ``normalize_advantage``)
+    :param n_epochs: see SB3 PPO (``>= 1``)
+    :param gamma: see SB3 PPO (in ``[0, 1]``)
+    :param gae_lambda: see SB3 PPO (in ``[0, 1]``)
+    :param clip_range: see SB3 PPO (``> 0``, or a schedule)
+    :param clip_range_vf: see SB3 PPO (``> 0``, a schedule or ``None``; applied to both critics)
     :param normalize_advantage: see SB3 PPO
-    :param ent_coef: see SB3 PPO
-    :param vf_coef: see SB3 PPO
-    :param max_grad_norm: see SB3 PPO
+    :param ent_coef: see SB3 PPO (``>= 0``)
+    :param vf_coef: see SB3 PPO (``>= 0``)
+    :param max_grad_norm: see SB3 PPO (``> 0``)
     :param use_sde: see SB3 PPO
     :param sde_sample_freq: see SB3 PPO
     :param rollout_buffer_class: a :class:`CostRolloutBuffer` subclass (``None``: CostRolloutBuffer)
     :param rollout_buffer_kwargs: see SB3 PPO
-    :param target_kl: see SB3 PPO
+    :param target_kl: see SB3 PPO (``> 0`` or ``None``)
     :param stats_window_size: see SB3 PPO (also the window of ``rollout/ep_cost_mean``)
     :param tensorboard_log: see SB3 PPO
     :param policy_kwargs: see SB3 PPO (plus ``cost_net_arch``)
@@ -71,12 +81,13 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):  # type: ignore[misc]
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
-    policy: CostActorCriticPolicy
+    clip_range: Schedule
+    clip_range_vf: Schedule | None
 
     def __init__(
         self,
         policy: str | type[CostActorCriticPolicy],
-        env: GymEnv | str,
+        env: GymEnv | str | None,
         cost_limit: float = 25.0,
         lagrange_method: LagrangeMethod = "gradient",
         lagrange_kwargs: dict[str, Any] | None = None,
@@ -110,26 +121,46 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):  # type: ignore[misc]
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
+        self.lagrange_method: LagrangeMethod = check_choice(
+            "lagrange_method", lagrange_method, LAGRANGE_METHODS,
+            fix="Use 'gradient' (dual gradient ascent, Ray et al. 2019) or 'pid' (Stooke et al. 2020).")
+        if lagrange_kwargs is not None and "method" in lagrange_kwargs:
+            raise ValueError(
+                f"lagrange_kwargs must not hold 'method' (got {lagrange_kwargs['method']!r}); pass the update rule "
+                "as lagrange_method=..."
+            )
+        self.normalize_advantage = check_bool("normalize_advantage", normalize_advantage)
+        self.normalize_cost_advantage = check_bool("normalize_cost_advantage", normalize_cost_advantage)
+        self.batch_size = check_int(
+            "batch_size", batch_size, 2 if self.normalize_advantage else 1,
+            fix="It is the mini-batch size; advantage normalisation needs at least 2 samples per mini-batch "
+                "(see https://github.com/DLR-RM/stable-baselines3/issues/440).")
+        self.n_epochs = check_int("n_epochs", n_epochs, 1, fix="It is the number of PPO epochs per rollout (e.g. 10).")
+        self.clip_range = check_schedule("clip_range", clip_range)  # type: ignore[assignment]  # a Schedule from _setup_model on
+        self.clip_range_vf = None if clip_range_vf is None else check_schedule(  # type: ignore[assignment]
+            "clip_range_vf", clip_range_vf, fix="Pass a number > 0, a schedule, or None for no value clipping.")
+        self.target_kl = None if target_kl is None else check_positive(
+            "target_kl", target_kl, fix="Pass a KL bound > 0 for early stopping (e.g. 0.02), or None.")
         super().__init__(
             policy,
             env,
             learning_rate=learning_rate,
             n_steps=n_steps,
-            batch_size=batch_size,
-            n_epochs=n_epochs,
             gamma=gamma,
             gae_lambda=gae_lambda,
-            clip_range=clip_range,
-            clip_range_vf=clip_range_vf,
-            normalize_advantage=normalize_advantage,
             ent_coef=ent_coef,
             vf_coef=vf_coef,
             max_grad_norm=max_grad_norm,
-            use_sde=use_sde,
+            use_sde=check_bool("use_sde", use_sde),
             sde_sample_freq=sde_sample_freq,
+            cost_limit=cost_limit,
+            cost_gamma=cost_gamma,
+            cost_gae_lambda=cost_gae_lambda,
+            cost_vf_coef=cost_vf_coef,
+            expected_episode_length=expected_episode_length,
+            lagrange_kwargs={"method": self.lagrange_method, **(lagrange_kwargs or {})},
             rollout_buffer_class=rollout_buffer_class,
             rollout_buffer_kwargs=rollout_buffer_kwargs,
-            target_kl=target_kl,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -138,19 +169,31 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):  # type: ignore[misc]
             device=device,
             _init_setup_model=False,
         )
-        self.lagrange_method = lagrange_method
-        self.cost_vf_coef = vf_coef if cost_vf_coef is None else float(cost_vf_coef)
-        self.normalize_cost_advantage = normalize_cost_advantage
-        self._init_constraint(
-            cost_limit, cost_gamma, cost_gae_lambda, expected_episode_length,
-            {"method": lagrange_method, **(lagrange_kwargs or {})},
-        )
+        if self.env is not None:
+            buffer_size = self.env.num_envs * self.n_steps
+            if self.normalize_advantage and buffer_size < 2:
+                raise ValueError(
+                    f"n_steps * n_envs must be > 1 when normalize_advantage is True (the advantages of one sample "
+                    f"have no spread), got n_steps={self.n_steps} and n_envs={self.env.num_envs}."
+                )
+            if buffer_size % self.batch_size > 0:
+                warnings.warn(
+                    f"You have specified a mini-batch size of {self.batch_size}, but because the rollout buffer is "
+                    f"of size n_steps * n_envs = {buffer_size}, after every {buffer_size // self.batch_size} "
+                    f"untruncated mini-batches there will be a truncated mini-batch of size "
+                    f"{buffer_size % self.batch_size}. We recommend a batch_size that is a factor of "
+                    f"n_steps * n_envs (n_steps={self.n_steps}, n_envs={self.env.num_envs}).",
+                    stacklevel=2,
+                )
         if _init_setup_model:
             self._setup_model()
 
     def _setup_model(self) -> None:
         super()._setup_model()
-        self._setup_constraint()
+        # PPO's schedules of the policy and value clipping.
+        self.clip_range = FloatSchedule(self.clip_range)
+        if self.clip_range_vf is not None:
+            self.clip_range_vf = FloatSchedule(self.clip_range_vf)
 
     def train(self) -> None:
         """Update the multiplier from the rollout's episodic cost, then run PPO epochs on the penalised advantage."""
@@ -159,10 +202,10 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):  # type: ignore[misc]
 
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
-        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
+        clip_range = self.clip_range(self._current_progress_remaining)
         clip_range_vf = None
         if self.clip_range_vf is not None:
-            clip_range_vf = self.clip_range_vf(self._current_progress_remaining)  # type: ignore[operator]
+            clip_range_vf = self.clip_range_vf(self._current_progress_remaining)
 
         entropy_losses, pg_losses, value_losses, cost_value_losses, clip_fractions = [], [], [], [], []
         approx_kl_divs: list[float] = []
@@ -170,7 +213,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):  # type: ignore[misc]
         loss = th.zeros(())
         for epoch in range(self.n_epochs):
             approx_kl_divs = []
-            for data in self.rollout_buffer.get(self.batch_size):
+            for data in self.cost_rollout_buffer.get(self.batch_size):
                 actions = data.actions
                 if isinstance(self.action_space, spaces.Discrete):
                     actions = data.actions.long().flatten()
@@ -230,7 +273,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):  # type: ignore[misc]
             if not continue_training:
                 break
 
-        rb = self.rollout_buffer
+        rb = self.cost_rollout_buffer
         self.logger.record("train/entropy_loss", np.mean(entropy_losses))
         self.logger.record("train/policy_gradient_loss", np.mean(pg_losses))
         self.logger.record("train/value_loss", np.mean(value_losses))
