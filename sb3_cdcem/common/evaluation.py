@@ -58,21 +58,44 @@ class EpisodeCostCounter:
             self.episode_costs.append(finished)
 
 
-def evaluate_with_cost(model: Any, env: VecEnv, n_eval_episodes: int = 5, deterministic: bool = True
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def evaluate_with_cost(
+    model: Any,
+    env: VecEnv,
+    n_eval_episodes: int = 5,
+    deterministic: bool = True,
+    progress_bar: bool = False,
+    render: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Run ``n_eval_episodes`` episodes with SB3's ``evaluate_policy`` and sum their costs too.
 
     :param model: anything with SB3's ``predict``
     :param env: the VecEnv (Monitor-wrapped envs give the true episode returns)
     :param n_eval_episodes: number of episodes
     :param deterministic: deterministic actions
+    :param progress_bar: show a tqdm bar of the steps, with the episodes finished (an MPC agent plans every step)
+    :param render: call ``env.render()`` at every step (an env made with ``render_mode="human"``)
     :return: returns, episodic costs and lengths, each of shape ``(n_eval_episodes,)``
     """
     counter = EpisodeCostCounter(env.num_envs)
-    rewards, lengths = evaluate_policy(model, env, n_eval_episodes=n_eval_episodes, deterministic=deterministic,
-                                       return_episode_rewards=True, callback=counter)
+    callback: Any = counter
+    bar = None
+    if progress_bar:
+        from tqdm import tqdm
+
+        bar = tqdm(desc="evaluating", unit="step", postfix={"episodes": f"0/{n_eval_episodes}"})
+
+        def callback(locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
+            counter(locals_, globals_)
+            assert bar is not None
+            bar.update(1)
+            if locals_["done"]:
+                bar.set_postfix(episodes=f"{len(counter.episode_costs)}/{n_eval_episodes}")
+
+    try:
+        rewards, lengths = evaluate_policy(model, env, n_eval_episodes=n_eval_episodes, deterministic=deterministic,
+                                           render=render, return_episode_rewards=True, callback=callback)
+    finally:
+        if bar is not None:
+            bar.close()
     return (np.asarray(rewards, dtype=np.float64), np.asarray(counter.episode_costs, dtype=np.float64),
             np.asarray(lengths, dtype=np.int64))
-
-
-
