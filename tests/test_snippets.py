@@ -2,7 +2,7 @@
 
 The snippets of one page run in order in one fresh interpreter (later snippets use what earlier ones built), in a
 temporary folder. Only the training budgets are shortened: each ``.learn(N, ...)`` becomes
-``.learn(min(N, SB3_CDCEM_SNIPPET_STEPS), ...)`` (environment variable, default 250). A block preceded by
+``.learn(min(N, SB3_CDCEM_SNIPPET_STEPS), ...)`` (environment variable, default 150). A block preceded by
 ``<!-- snippet: fragment -->`` is an excerpt that needs context from the text (undefined names, a database) and is
 not run.
 """
@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-STEPS = int(os.environ.get("SB3_CDCEM_SNIPPET_STEPS", "250"))
+STEPS = int(os.environ.get("SB3_CDCEM_SNIPPET_STEPS", "150"))
 _BLOCK = re.compile(r"(<!-- snippet: fragment -->\s*\n)?```python\n(.*?)```", re.S)
 _LEARN = re.compile(r"\.learn\(\s*([0-9_]+)")
 
