@@ -104,3 +104,23 @@ def test_record_video_needs_rgb_array(tmp_path: Path) -> None:
 
     with pytest.raises(ValueError, match="render_mode='rgb_array'"):
         record_video(object(), DummyVecEnv([HazardPointEnv]), str(tmp_path), 5)  # type: ignore[arg-type]
+
+
+def test_enjoy_records_a_video_and_defaults_to_episodes_that_finish(shared: dict) -> None:
+    algo, root = shared["algo"], shared["root"]
+    out = _run(["-m", "sb3_cdcem.enjoy", "--algo", algo, "--env", HAZARD, "-f", "logs", "--video-folder", "videos",
+                "--video-length", "15"], root)
+    videos = list((root / "videos").glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 1000, out
+    default_episodes = 1 if algo.startswith("mpc") else 5
+    assert f"{default_episodes} episodes: mean return" in out
+
+
+def test_enjoy_user_errors_are_one_line(shared: dict) -> None:
+    root = shared["root"]
+    for extra, message in [(["--render"], "render_mode 'human'"), (["--gym-packages", "no_such_module_xyz"],
+                                                                     "cannot import 'no_such_module_xyz'")]:
+        proc = subprocess.run([sys.executable, "-m", "sb3_cdcem.enjoy", "--algo", shared["algo"], "--env", HAZARD,
+                               "-f", "logs", *extra], cwd=root, env=ENV, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 2, proc.stderr
+        assert message in proc.stderr and "Traceback" not in proc.stderr
