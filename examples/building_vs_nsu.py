@@ -9,7 +9,6 @@ Trains on Chicago summer weeks (``SafeBuildingComfort-v0``), then runs both cont
 from __future__ import annotations
 
 import argparse
-import os
 from typing import Any
 
 import gymnasium as gym
@@ -37,10 +36,14 @@ def run_week(controller: Any, env: gym.Env) -> dict[str, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--timesteps", type=int, default=int(os.environ.get("EXAMPLE_TIMESTEPS", 20_160)))
+    parser.add_argument("--timesteps", type=int, default=None,
+                        help="training steps (default: 20,160, two weeks; 288 with --quick)")
     parser.add_argument("--episode-days", type=int, default=7)
-    parser.add_argument("--quick", action="store_true", help="tiny planner and models (smoke test)")
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke test: a tiny planner and 288 steps (too short to show the method)")
     args = parser.parse_args()
+    if args.timesteps is None:
+        args.timesteps = 288 if args.quick else 20_160
     days = {"episode_days": args.episode_days, "warmup_days": min(2, args.episode_days)}
     steps_per_episode = 144 * args.episode_days
     # The paper's building settings: H = 24 (4 h of 10-minute steps), H_l = 4, 20 epochs, batch 256.
@@ -51,13 +54,18 @@ def main() -> None:
                       dynamics_epochs=2, cost_epochs=2, reward_epochs=2, decoder_gradient_steps=1,
                       decoder_n_samples=16, decoder_n_elites=4, update_interval=50)
     env = make_cost_vec_env("SafeBuildingComfort-v0", n_envs=1, seed=0, env_kwargs=days)
-    model = MPCCDCEM("MlpPolicy", env, alpha=0.5, seed=0, **kwargs)
+    model = MPCCDCEM("MlpPolicy", env, seed=0, **kwargs)
     model.learn(args.timesteps)
     test_env = gym.make("SafeBuildingComfort-v0", weather="dulles", start=(6, 1), **days)
     for name, controller in (("NSU", NSUController()), ("MPC-CDCEM", model)):
         r = run_week(controller, test_env)
         print(f"{name:10s} energy {r['energy_kwh']:10.0f} kWh   reward {r['reward']:9.1f}   "
               f"comfort violations {r['violations']:.0f}")
+    if args.quick:
+        print(f"Quick mode: a smoke test ({args.timesteps} steps, a tiny planner and models). That is far too short "
+              "for MPC-CDCEM to learn the building, so it violates comfort where NSU does not: the numbers above say "
+              "nothing about the method. The paper's comparison trains on months of data: see "
+              "benchmarks/reproduce_building.py and docs/results_building.md.")
 
 
 if __name__ == "__main__":

@@ -24,12 +24,14 @@ COST_LIMIT = 2.0  # budget on the episodic cost (100-step episodes)
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--timesteps", type=int, default=int(os.environ.get("EXAMPLE_TIMESTEPS", 3000)))
+    parser.add_argument("--timesteps", type=int, default=None,
+                        help="training steps (default: 3000; 300 with --quick)")
     parser.add_argument("--onpolicy-timesteps", type=int, default=None, help="default: --timesteps")
     parser.add_argument("--logdir", default="runs/compare")
-    parser.add_argument("--quick", action="store_true", help="tiny planner and one evaluation (smoke test)")
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke test: a tiny planner, 300 steps and one evaluation (too short to show the method)")
     args = parser.parse_args()
-    steps = args.timesteps
+    steps = args.timesteps if args.timesteps is not None else (300 if args.quick else 3000)
     start = max(50, min(200, steps // 3))
     mpc = dict(learning_starts=start, update_interval=start, n_samples=200, n_elites=20, horizon=15,
                dynamics_epochs=20)
@@ -37,7 +39,7 @@ def main() -> None:
         mpc.update(n_samples=32, n_elites=4, n_iterations=2, horizon=5, ensemble_size=2, n_model_elites=1,
                    dynamics_epochs=2, decoder_gradient_steps=1, decoder_n_samples=16, decoder_n_elites=4)
     agents = {
-        "MPCCDCEM": lambda env: MPCCDCEM("MlpPolicy", env, alpha=0.5, **mpc),
+        "MPCCDCEM": lambda env: MPCCDCEM("MlpPolicy", env, **mpc),
         "MPCCEM": lambda env: MPCCEM("MlpPolicy", env, **{k: v for k, v in mpc.items() if "decoder" not in k}),
         "PPOLagrangian": lambda env: PPOLagrangian("MlpPolicy", env, cost_limit=COST_LIMIT, n_steps=256, batch_size=64),
         "CPO": lambda env: CPO("MlpPolicy", env, cost_limit=COST_LIMIT, n_steps=256, batch_size=64),
@@ -58,6 +60,11 @@ def main() -> None:
         print(f"{name:14s} steps {budget:7d}  return {rewards.mean():7.3f}  episodic cost {costs.mean():6.2f}")
     curves = aggregate([run for name, path in run_dirs.items() for run in find_runs(f"{name}={path}")])
     print("wrote", plot_curves(curves, os.path.join(args.logdir, "curves.png"), cost_limit=COST_LIMIT))
+    if args.quick:
+        print(f"Quick mode: a smoke test ({steps} steps, a tiny planner). That is far too short for any agent to "
+              "learn the task, so the numbers above say nothing about the methods. Without --quick (3,000 steps, "
+              "about 10 minutes on a 2-core CPU) MPC-CDCEM reaches the goal round the hazard that MPC-CEM drives "
+              "through; python -m sb3_cdcem.demo shows the same in about a minute.")
 
 
 if __name__ == "__main__":

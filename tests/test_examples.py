@@ -27,9 +27,10 @@ def test_custom_env_example(tmp_path: Path) -> None:
 
 
 def test_compare_example(tmp_path: Path) -> None:
-    out = run_example("compare_hazard_point.py", ["--timesteps", "150", "--quick", "--logdir", "runs"], tmp_path)
+    out = run_example("compare_hazard_point.py", ["--quick", "--logdir", "runs"], tmp_path)  # --quick: 300 steps
     for name in ("MPCCDCEM", "MPCCEM", "PPOLagrangian", "CPO"):
         assert name in out
+    assert "Quick mode: a smoke test (300 steps" in out  # the quick budget says it shows nothing
     assert (tmp_path / "runs" / "curves.png").stat().st_size > 10_000
 
 
@@ -39,9 +40,12 @@ def test_point_goal_example(tmp_path: Path) -> None:
                                                   "--logdir", "runs"], tmp_path)
     assert "MPC-CDCEM on SafePointGoal1-v0: return" in out
     assert (tmp_path / "runs" / "mpc_cdcem_point_goal1.zip").is_file()
+    assert "Quick mode: a smoke test" in out
 
 
 @pytest.mark.slow
 def test_building_example(tmp_path: Path) -> None:
     out = run_example("building_vs_nsu.py", ["--timesteps", "150", "--episode-days", "1", "--quick"], tmp_path)
     assert "NSU" in out and "MPC-CDCEM" in out and "comfort violations" in out
+    assert "Quick mode: a smoke test" in out
+
