@@ -39,7 +39,6 @@ Run::
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import multiprocessing
@@ -130,7 +129,6 @@ def run_one(task: str, name: str, spec: dict[str, Any], task_cfg: dict[str, Any]
 
     import sb3_cdcem.envs  # noqa: F401  (registers the ids)
     from sb3_cdcem import MPCCDCEM, MPCCEM
-    from sb3_cdcem.common.planning.cem import CEMConfig
 
     spec = dict(spec)
     algo, opinion = spec.pop("algo"), spec.pop("feasibility_opinion", None)
@@ -139,12 +137,7 @@ def run_one(task: str, name: str, spec: dict[str, Any], task_cfg: dict[str, Any]
     if algo == "MPCCEM":
         model: Any = MPCCEM("MlpPolicy", env, seed=seed, **kwargs)
     else:
-        # The feasibility opinion reaches the acting planner through policy_kwargs (CEMConfig's defaults are
-        # MPCCDCEM's), and the decoder's planner (used only in train()) through its public attribute.
-        fields = {f.name for f in dataclasses.fields(CEMConfig)}
-        planner = CEMConfig(**{k: v for k, v in kwargs.items() if k in fields}, feasibility_opinion=opinion)
-        model = MPCCDCEM("MlpPolicy", env, seed=seed, policy_kwargs={"planner": planner}, **kwargs)
-        model.decoder_planner = dataclasses.replace(model.decoder_planner, feasibility_opinion=opinion)
+        model = MPCCDCEM("MlpPolicy", env, seed=seed, feasibility_opinion=opinion, **kwargs)
     recorder = EpisodeRecorder()
     start = time.perf_counter()
     model.learn(task_cfg["timesteps"], callback=recorder)

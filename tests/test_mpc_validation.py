@@ -21,7 +21,7 @@ from sb3_cdcem.common.planning.cem import CEMConfig
 NAN, INF = math.nan, math.inf
 ALGOS = [(MPCCDCEM, TINY_CDCEM), (MPCCEM, TINY)]
 PLANNER_KEYS = ("n_samples", "n_elites", "n_iterations", "kappa", "alpha", "constraint_mode", "cost_threshold",
-                "momentum")
+                "momentum", "feasibility_opinion", "feasibility_margin")
 
 
 class _CountingEnv(gym.Env):
@@ -63,6 +63,13 @@ BAD: list[tuple[str, Any, dict[str, Any]]] = [
     ("n_particles", 0, {}), ("n_particles", 3, {}),  # 3 is no multiple of n_model_elites=2 with "tsinf"
     ("propagation", "ts2", {}),
     ("cost_aggregation", "min", {}),
+    ("cost_quantile", 0.0, {"cost_aggregation": "quantile"}),
+    ("cost_quantile", 1.5, {}),
+    ("cost_std_weight", -1.0, {}),
+    ("cost_std_weight", float("nan"), {}),
+    ("feasibility_opinion", "best", {}),
+    ("feasibility_margin", -0.5, {}),
+    ("feasibility_margin", float("inf"), {}),
     ("gamma", 1.01, {}), ("gamma", -0.5, {}), ("gamma", NAN, {}),
     ("buffer_size", 0, {}), ("buffer_size", 1e6, {}),
     ("learning_starts", -1, {}), ("learning_starts", 10.5, {}),

@@ -11,7 +11,14 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from sb3_cdcem.common.models.structure import ModelStructure
 from sb3_cdcem.common.mpc.base import BaseMPC
 from sb3_cdcem.common.mpc.policies import MPCPolicy
-from sb3_cdcem.common.type_aliases import ConstraintMode, CostAggregation, Propagation, TransitionFn, WarmStart
+from sb3_cdcem.common.type_aliases import (
+    ConstraintMode,
+    CostAggregation,
+    FeasibilityOpinion,
+    Propagation,
+    TransitionFn,
+    WarmStart,
+)
 from sb3_cdcem.mpc_cdcem.policies import MlpPolicy
 
 
@@ -61,7 +68,15 @@ class MPCCDCEM(BaseMPC):
     :param n_particles: particles per planner sample in model rollouts (with ``"tsinf"`` a multiple of
         ``n_model_elites``)
     :param propagation: trajectory sampling: ``"tsinf"``, ``"ts1"`` or ``"expectation"``
-    :param cost_aggregation: ``"mean"`` over particles, or ``"max"`` (the worst case, as RCE)
+    :param cost_aggregation: how a planned trajectory's cost is read off its particles: ``"mean"``, ``"max"`` (the
+        worst case, as RCE), ``"quantile"`` (the upper ``cost_quantile``) or ``"mean_std"`` (the mean plus
+        ``cost_std_weight`` stds): the last three judge feasibility on a pessimistic planned cost
+    :param cost_quantile: the quantile of ``cost_aggregation="quantile"``, in ``(0, 1]``
+    :param cost_std_weight: the std weight of ``cost_aggregation="mean_std"``, ``>= 0``
+    :param feasibility_opinion: ``"paper"`` (the paper's Eq. 3: soft top-k of the negated violation) or
+        ``"ranked"`` (feasible samples by planned return above every infeasible one; see
+        ``docs/algorithms/planner_options.md``); used by ``constraint_mode="soft"``
+    :param feasibility_margin: gap between the lowest feasible and the best infeasible score of ``"ranked"``, ``>= 0``
     :param gamma: discount of the planned return, in [0, 1]
     :param buffer_size: replay buffer size
     :param learning_starts: random steps before the planner acts (the seed data of Algorithm 1), >= 0
@@ -124,6 +139,10 @@ class MPCCDCEM(BaseMPC):
         n_particles: int = 5,
         propagation: Propagation = "tsinf",
         cost_aggregation: CostAggregation = "mean",
+        cost_quantile: float = 0.9,
+        cost_std_weight: float = 1.0,
+        feasibility_opinion: FeasibilityOpinion = "paper",
+        feasibility_margin: float = 1.0,
         gamma: float = 0.99,
         buffer_size: int = 1_000_000,
         learning_starts: int = 1000,
@@ -176,6 +195,10 @@ class MPCCDCEM(BaseMPC):
             n_particles=n_particles,
             propagation=propagation,
             cost_aggregation=cost_aggregation,
+            cost_quantile=cost_quantile,
+            cost_std_weight=cost_std_weight,
+            feasibility_opinion=feasibility_opinion,
+            feasibility_margin=feasibility_margin,
             gamma=gamma,
             buffer_size=buffer_size,
             learning_starts=learning_starts,

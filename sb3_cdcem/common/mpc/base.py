@@ -37,13 +37,16 @@ from sb3_cdcem.common.mpc.buffers import CostReplayBuffer
 from sb3_cdcem.common.mpc.env_functions import env_function, resolve_functions
 from sb3_cdcem.common.mpc.policies import MPCPolicy
 from sb3_cdcem.common.planning.cem import CEMConfig
+from sb3_cdcem.common.planning.rollout import check_cost_aggregation
 from sb3_cdcem.common.type_aliases import (
     CONSTRAINT_MODES,
     COST_AGGREGATIONS,
+    FEASIBILITY_OPINIONS,
     PROPAGATIONS,
     WARM_STARTS,
     ConstraintMode,
     CostAggregation,
+    FeasibilityOpinion,
     Propagation,
     TransitionFn,
     WarmStart,
@@ -84,7 +87,15 @@ class BaseMPC(BaseAlgorithm):
     :param n_model_elites: ensemble members kept for planning (best validation MSE)
     :param n_particles: particles per planner sample in model rollouts
     :param propagation: trajectory sampling: ``"tsinf"``, ``"ts1"`` or ``"expectation"``
-    :param cost_aggregation: ``"mean"`` over particles, or ``"max"`` (worst case, as RCE)
+    :param cost_aggregation: how a planned trajectory's cost is read off its particles: ``"mean"``, ``"max"`` (the
+        worst case, as RCE), ``"quantile"`` (the upper ``cost_quantile``) or ``"mean_std"`` (the mean plus
+        ``cost_std_weight`` stds): the last three judge feasibility on a pessimistic planned cost
+    :param cost_quantile: the quantile of ``cost_aggregation="quantile"``, in ``(0, 1]``
+    :param cost_std_weight: the std weight of ``cost_aggregation="mean_std"``, ``>= 0``
+    :param feasibility_opinion: ``"paper"`` (the paper's Eq. 3: soft top-k of the negated violation) or
+        ``"ranked"`` (feasible samples by planned return above every infeasible one; see
+        ``docs/algorithms/planner_options.md``); used by ``constraint_mode="soft"``
+    :param feasibility_margin: gap between the lowest feasible and the best infeasible score of ``"ranked"``, ``>= 0``
     :param gamma: discount of the planned return
     :param buffer_size: replay buffer size
     :param learning_starts: random steps before the planner acts (the seed data of Algorithm 1)
@@ -148,6 +159,10 @@ class BaseMPC(BaseAlgorithm):
         n_particles: int,
         propagation: Propagation,
         cost_aggregation: CostAggregation,
+        cost_quantile: float,
+        cost_std_weight: float,
+        feasibility_opinion: FeasibilityOpinion,
+        feasibility_margin: float,
         gamma: float,
         buffer_size: int,
         learning_starts: int,
@@ -185,7 +200,9 @@ class BaseMPC(BaseAlgorithm):
             kappa=kappa, alpha=alpha, constraint_mode=constraint_mode, cost_threshold=cost_threshold,
             momentum=momentum, horizon=horizon, latent_horizon=latent_horizon, init_std=init_std,
             warm_start=warm_start, ensemble_size=ensemble_size, n_model_elites=n_model_elites,
-            n_particles=n_particles, propagation=propagation, cost_aggregation=cost_aggregation, gamma=gamma,
+            n_particles=n_particles, propagation=propagation, cost_aggregation=cost_aggregation,
+            cost_quantile=cost_quantile, cost_std_weight=cost_std_weight, feasibility_opinion=feasibility_opinion,
+            feasibility_margin=feasibility_margin, gamma=gamma,
             buffer_size=buffer_size, learning_starts=learning_starts, update_interval=update_interval,
             dynamics_epochs=dynamics_epochs, dynamics_batch_size=dynamics_batch_size, dynamics_lr=dynamics_lr,
             cost_epochs=cost_epochs, reward_epochs=reward_epochs, model_batch_size=model_batch_size,
@@ -212,7 +229,7 @@ class BaseMPC(BaseAlgorithm):
             seed=settings["seed"],
         )
         planner_keys = ("n_samples", "n_elites", "n_iterations", "kappa", "alpha", "constraint_mode",
-                        "cost_threshold", "momentum")
+                        "cost_threshold", "momentum", "feasibility_opinion", "feasibility_margin")
         self.planner = CEMConfig(**{key: settings[key] for key in planner_keys})
         self.decoder_planner = CEMConfig(**{
             **{key: settings[key] for key in planner_keys},
@@ -228,6 +245,10 @@ class BaseMPC(BaseAlgorithm):
         self.n_particles: int = settings["n_particles"]
         self.propagation: Propagation = propagation
         self.cost_aggregation: CostAggregation = cost_aggregation
+        self.cost_quantile: float = settings["cost_quantile"]
+        self.cost_std_weight: float = settings["cost_std_weight"]
+        self.feasibility_opinion: FeasibilityOpinion = feasibility_opinion
+        self.feasibility_margin: float = settings["feasibility_margin"]
         self.gamma: float = settings["gamma"]
         self.buffer_size: int = settings["buffer_size"]
         self.learning_starts: int = settings["learning_starts"]
@@ -311,6 +332,11 @@ class BaseMPC(BaseAlgorithm):
         check_choice("constraint_mode", s["constraint_mode"], CONSTRAINT_MODES)
         check_choice("propagation", s["propagation"], PROPAGATIONS)
         check_choice("cost_aggregation", s["cost_aggregation"], COST_AGGREGATIONS)
+        s["cost_quantile"], s["cost_std_weight"] = check_cost_aggregation(
+            s["cost_aggregation"], s["cost_quantile"], s["cost_std_weight"]
+        )
+        check_choice("feasibility_opinion", s["feasibility_opinion"], FEASIBILITY_OPINIONS)
+        s["feasibility_margin"] = check_float("feasibility_margin", s["feasibility_margin"], minimum=0.0)
         check_choice("warm_start", s["warm_start"], WARM_STARTS)
         if s["propagation"] == "tsinf" and s["n_particles"] % s["n_model_elites"] != 0:
             raise ValueError(
@@ -395,6 +421,7 @@ class BaseMPC(BaseAlgorithm):
             cost_lr=self.cost_lr, reward_lr=self.reward_lr,
             learn_cost=self._learn_cost, learn_reward=self._learn_reward,
             n_particles=self.n_particles, propagation=self.propagation, cost_aggregation=self.cost_aggregation,
+            cost_quantile=self.cost_quantile, cost_std_weight=self.cost_std_weight,
             gamma=self.gamma, init_std=self.init_std, warm_start=self.warm_start,
             model_structure=self.model_structure,
         )

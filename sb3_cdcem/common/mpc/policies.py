@@ -25,7 +25,7 @@ from sb3_cdcem.common.models.ensemble import ProbabilisticEnsemble
 from sb3_cdcem.common.models.structure import ModelStructure, StructuredDynamics
 from sb3_cdcem.common.planning.cem import CEMConfig, CEMInfo, cem_optimize
 from sb3_cdcem.common.planning.decoder import ActionDecoder, IdentityDecoder
-from sb3_cdcem.common.planning.rollout import model_rollout
+from sb3_cdcem.common.planning.rollout import check_cost_aggregation, model_rollout
 from sb3_cdcem.common.type_aliases import WARM_STARTS, TransitionFn
 
 
@@ -52,7 +52,11 @@ class MPCPolicy(BasePolicy):
     :param learn_reward: build a learned reward model (False when a known reward function is used)
     :param n_particles: particles per planner sample in model rollouts
     :param propagation: trajectory sampling of the rollouts: ``"ts1"``, ``"tsinf"`` or ``"expectation"``
-    :param cost_aggregation: ``"mean"`` over particles, or ``"max"`` (worst case, the RCE rule)
+    :param cost_aggregation: how a sample's planned cost is read off its particles: ``"mean"``, ``"max"`` (the
+        worst case, RCE), ``"quantile"`` (the upper ``cost_quantile``) or ``"mean_std"`` (mean plus
+        ``cost_std_weight`` stds); see :func:`~sb3_cdcem.common.planning.rollout.aggregate_cost`
+    :param cost_quantile: the quantile of ``cost_aggregation="quantile"``, in ``(0, 1]``
+    :param cost_std_weight: the std weight of ``cost_aggregation="mean_std"``, ``>= 0``
     :param gamma: discount of the planned return
     :param init_std: initial std of the planner's Gaussian (in latent or action units)
     :param warm_start: ``"shift"`` the last plan by one step, ``"keep"`` it, or ``"none"``
@@ -90,6 +94,8 @@ class MPCPolicy(BasePolicy):
         n_particles: int = 5,
         propagation: str = "tsinf",
         cost_aggregation: str = "mean",
+        cost_quantile: float = 0.9,
+        cost_std_weight: float = 1.0,
         gamma: float = 0.99,
         init_std: float = 0.5,
         warm_start: str = "shift",
@@ -111,6 +117,8 @@ class MPCPolicy(BasePolicy):
         self.n_particles = n_particles
         self.propagation = propagation
         self.cost_aggregation = cost_aggregation
+        self.cost_quantile, self.cost_std_weight = check_cost_aggregation(cost_aggregation, cost_quantile,
+                                                                          cost_std_weight)
         self.gamma = gamma
         self.init_std = init_std
         self.warm_start = warm_start
@@ -120,8 +128,8 @@ class MPCPolicy(BasePolicy):
             decoder_hidden=decoder_hidden, decoder_hold_gain=decoder_hold_gain,
             dynamics_lr=dynamics_lr, cost_lr=cost_lr, reward_lr=reward_lr,
             learn_cost=learn_cost, learn_reward=learn_reward, n_particles=n_particles, propagation=propagation,
-            cost_aggregation=cost_aggregation, gamma=gamma, init_std=init_std, warm_start=warm_start,
-            model_structure=model_structure,
+            cost_aggregation=cost_aggregation, cost_quantile=cost_quantile, cost_std_weight=cost_std_weight,
+            gamma=gamma, init_std=init_std, warm_start=warm_start, model_structure=model_structure,
         )
         obs_dim = int(np.prod(observation_space.shape))
         act_dim = int(np.prod(action_space.shape))
@@ -232,8 +240,9 @@ class MPCPolicy(BasePolicy):
         actions = self.decoder(latent)  # B x N x H x A
         return model_rollout(
             self.dynamics, obs, actions, self._reward, self._cost, gamma=self.gamma, n_particles=self.n_particles,
-            propagation=self.propagation, cost_aggregation=self.cost_aggregation,
-            generator=generator if generator is not None else self.generator(), noise=noise,
+            propagation=self.propagation, cost_aggregation=self.cost_aggregation, cost_quantile=self.cost_quantile,
+            cost_std_weight=self.cost_std_weight, generator=generator if generator is not None else self.generator(),
+            noise=noise,
         )
 
     def plan(
