@@ -8,6 +8,9 @@ Every flag of ``python -m rl_zoo3.train`` works (``--conf-file``, ``-n``, ``--se
     budget on the mean evaluation episodic cost used by the tuning objective and to pick ``best_model``
     (default: the config's ``cost_limit`` when it has one, else 25). See ``docs/tuning.md``.
 
+With ``--track`` (Weights & Biases, ``pip install 'sb3-cdcem[track]'``) the run's config also gets ``cost_limit``,
+the limit the evaluations used; the cost keys reach wandb through its TensorBoard sync. See ``docs/zoo.md``.
+
 Without ``--conf-file`` the package's own YAML for the algorithm (``rl_zoo_configs/<algo>.yml``) is used.
 
 User errors (an unknown ``--algo`` or ``--env``, a missing file, a ``ValueError`` from the settings) print one
@@ -162,10 +165,12 @@ def check_command_line(argv: list[str]) -> None:
     """Check the arguments whose mistakes rl-zoo3 reports with a traceback or a page of usage.
 
     Imports the ``--gym-packages`` (as rl-zoo3 does), then checks that ``--algo`` is a known algorithm, ``--env``
-    a registered env id, and that ``--conf-file`` and ``-i/--trained-agent`` files exist.
+    a registered env id, that ``--conf-file`` and ``-i/--trained-agent`` files exist, and that ``--track`` finds
+    wandb.
 
     :param argv: command-line arguments without the program name (``--cost-limit`` removed)
-    :raises UsageError: for an unknown algorithm or env id, or a bad ``--gym-packages`` module
+    :raises UsageError: for an unknown algorithm or env id, a bad ``--gym-packages`` module, or ``--track``
+        without wandb installed
     :raises FileNotFoundError: for a missing config or trained-agent file
     """
     import gymnasium
@@ -179,7 +184,14 @@ def check_command_line(argv: list[str]) -> None:
     parser.add_argument("--gym-packages", nargs="+", default=[])
     parser.add_argument("-conf", "--conf-file", default=None)
     parser.add_argument("-i", "--trained-agent", default="")
+    parser.add_argument("--track", action="store_true")
     known, _ = parser.parse_known_args(argv)
+    if known.track:
+        try:
+            import wandb  # noqa: F401
+        except ImportError as error:
+            raise UsageError(f"--track needs Weights & Biases ({error}): pip install 'sb3-cdcem[track]' (or pip "
+                             "install wandb); WANDB_MODE=offline tracks without an account.") from error
     if known.algo not in zoo_utils.ALGOS:
         raise UsageError(f"unknown --algo {known.algo!r}; this package's algorithms: {sorted(ZOO_ALGOS)} "
                          f"(rl-zoo3 also has {sorted(set(zoo_utils.ALGOS) - set(ZOO_ALGOS))}).")
@@ -236,8 +248,28 @@ def budget_warnings(model: Any, n_timesteps: int) -> list[str]:
     return messages
 
 
+def record_tracked_cost_limit(cost_limit: float) -> bool:
+    """Store the cost limit of the evaluations in the config of the active Weights & Biases run (``--track``).
+
+    rl-zoo3 puts its own flags in the run's config, not ``--cost-limit`` (this command takes it out of the command
+    line first), and the limit can come from the algorithm's YAML or the default: the config key ``cost_limit``
+    records the one that ``eval/constrained_score`` and ``best_model`` used. Does nothing without an active run
+    (and never imports wandb).
+
+    :param cost_limit: the limit (``SafeExperimentManager.cost_limit``)
+    :return: whether a run was updated
+    """
+    wandb = sys.modules.get("wandb")
+    run = getattr(wandb, "run", None) if wandb is not None else None
+    if run is None:
+        return False
+    run.config.update({"cost_limit": float(cost_limit)}, allow_val_change=True)
+    return True
+
+
 def _experiment_manager(cost_limit: float | None) -> Any:
-    """``SafeExperimentManager`` that warns about budgets before learning (see :func:`budget_warnings`)."""
+    """``SafeExperimentManager`` that warns about budgets before learning (see :func:`budget_warnings`) and, with
+    ``--track``, records the cost limit in the wandb run (see :func:`record_tracked_cost_limit`)."""
     from sb3_cdcem.zoo import safe_experiment_manager
 
     base = safe_experiment_manager()
@@ -246,6 +278,8 @@ def _experiment_manager(cost_limit: float | None) -> Any:
         def learn(self, model: Any) -> None:
             for message in budget_warnings(model, int(self.n_timesteps)):
                 warn(PROG, message)
+            if getattr(self.args, "track", False):
+                record_tracked_cost_limit(self.cost_limit)
             super().learn(model)
 
     return functools.partial(BudgetCheckedExperimentManager, cost_limit=cost_limit)
