@@ -77,7 +77,8 @@ def find_run(
         )
     except (AssertionError, ValueError) as error:
         raise FileNotFoundError(
-            f"No trained model found: no {algo} model for {env_id} in {folder!r} ({str(error).rstrip('.')}). Train one with "
+            f"No trained model found: no {algo} model for {env_id} in {folder!r} ({str(error).rstrip('.')}). "
+            f"Train one with "
             f"python -m sb3_cdcem.train --algo {algo} --env {env_id} -f {folder}."
         ) from None
     config_dir = os.path.join(log_path, env_name)
