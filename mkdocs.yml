@@ -65,6 +65,7 @@ nav:
   - Home: index.md
   - Algorithms:
       - MPC-CDCEM: algorithms/mpc_cdcem.md
+      - Planner options: algorithms/planner_options.md
       - MPC-CEM: algorithms/mpc_cem.md
       - CPO: algorithms/cpo.md
       - PPO-Lagrangian: algorithms/ppo_lagrangian.md
