@@ -20,17 +20,18 @@ def _run(script: str, *args: str) -> str:
     return done.stdout
 
 
-def _table_rows(text: str) -> list[list[str]]:
+def _table_rows(text: str, first: str = r"[+-]?\d") -> list[list[str]]:
     return [[c.strip() for c in line.strip("|").split("|")] for line in text.splitlines()
-            if re.match(r"^\| [+-]?\d", line)]
+            if re.match(rf"^\| (?:{first})", line)]
 
 
 @pytest.mark.slow
 @pytest.mark.timeout(700)
 def test_cdcem_pool_diagnosis_runs() -> None:
-    rows = _table_rows(_run("cdcem_pool_diagnosis.py", "--alphas", "0.3", "--steps", "1100"))
-    assert len(rows) == 1
-    alpha, iterations, active = rows[0][0], int(rows[0][1]), float(rows[0][2].rstrip(" %"))
+    out = _run("cdcem_pool_diagnosis.py", "--alphas", "0.3", "--opinions", "paper,ranked", "--steps", "1100")
+    rows = _table_rows(out, first="paper|ranked")
+    assert [row[0] for row in rows] == ["paper", "ranked"]
+    alpha, iterations, active = rows[0][1], int(rows[0][2]), float(rows[0][3].rstrip(" %"))
     # 20 planning agent steps (100 env steps) after the 1,000 random env steps, 4 CEM iterations each
     assert alpha == "0.3" and iterations == 4 * 20 and 0.0 <= active <= 100.0
 
