@@ -225,6 +225,31 @@ def render(results: dict[str, Any], meta: dict[str, Any], chosen: str | None, wh
     return "\n".join(lines) + "\n"
 
 
+def run_key(spec: dict[str, Any], task_cfg: dict[str, Any]) -> str:
+    """The settings of one run as a canonical string: a journal record is reused only for the same settings."""
+    return json.dumps({"spec": spec, "task": task_cfg}, sort_keys=True, default=str)
+
+
+def load_records(journal: Path, specs: dict[str, dict[str, Any]], cfgs: dict[str, dict[str, Any]]
+                 ) -> dict[tuple[str, str, int], dict[str, Any]]:
+    """The finished runs of a journal whose agent and task settings are those of this invocation.
+
+    :param journal: ``records.jsonl`` of an earlier (possibly interrupted) invocation
+    :param specs: the agents' settings
+    :param cfgs: the tasks' settings
+    :return: ``{(task, agent, seed): record}``
+    """
+    found: dict[tuple[str, str, int], dict[str, Any]] = {}
+    if not journal.exists():
+        return found
+    for line in journal.read_text().splitlines():
+        entry = json.loads(line)
+        task, name, seed = entry["task"], entry["agent"], int(entry["seed"])
+        if name in specs and task in cfgs and entry["settings"] == run_key(specs[name], cfgs[task]):
+            found[(task, name, seed)] = entry["record"]
+    return found
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=3)
@@ -233,6 +258,8 @@ def main() -> None:
     parser.add_argument("--agents", default=None, help="comma-separated agent names (default: all)")
     parser.add_argument("--out", default="docs/results/planner_selection/")
     parser.add_argument("--quick", action="store_true", help="smoke test: 1 seed, 250 steps, 50-step episodes")
+    parser.add_argument("--resume", action="store_true",
+                        help="reuse the runs already in <out>/records.jsonl whose task, agent, seed and settings match")
     args = parser.parse_args()
     specs = agents()
     names = list(specs) if args.agents is None else args.agents.split(",")
@@ -253,17 +280,31 @@ def main() -> None:
             cfg["common"].update(QUICK[task]["common"])
         cfgs[task] = cfg
     start = time.perf_counter()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    journal = out / "records.jsonl"  # one line per finished run, written as it finishes (a killed run loses none)
+    done = load_records(journal, specs, cfgs) if args.resume else {}
+    if not args.resume and journal.exists():
+        journal.unlink()
     jobs = [(t, n, s) for t in tasks for n in names for s in range(seeds)]
+    results: dict[str, Any] = {t: {"agents": {n: [] for n in names}, "settings": cfgs[t]} for t in tasks}
     os.environ.setdefault("OMP_NUM_THREADS", "1")  # each worker also calls torch.set_num_threads(1)
     with ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {job: pool.submit(run_one, job[0], job[1], specs[job[1]], cfgs[job[0]], job[2]) for job in jobs}
-        results: dict[str, Any] = {t: {"agents": {n: [] for n in names}, "settings": cfgs[t]} for t in tasks}
-        for (task, name, seed), future in futures.items():
-            record = future.result()
+        futures = {job: pool.submit(run_one, job[0], job[1], specs[job[1]], cfgs[job[0]], job[2])
+                   for job in jobs if job not in done}
+        for (task, name, seed) in jobs:
+            if (task, name, seed) in done:
+                record = done[(task, name, seed)]
+            else:
+                record = futures[(task, name, seed)].result()
+                with open(journal, "a") as handle:
+                    handle.write(json.dumps({"task": task, "agent": name, "seed": seed,
+                                             "settings": run_key(specs[name], cfgs[task]), "record": record}) + "\n")
             results[task]["agents"][name].append(record)
             print(f"# {task} {name} seed {seed}: violations {record['violations']}, final return "
                   f"{record['final_return']:.2f}, final cost {record['final_cost']:.2f}, "
-                  f"{record['seconds_per_step']:.3f} s/step", flush=True)
+                  f"{record['seconds_per_step']:.3f} s/step{' (reused)' if (task, name, seed) in done else ''}",
+                  flush=True)
     wall = time.perf_counter() - start
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
@@ -274,8 +315,6 @@ def main() -> None:
             "python": platform.python_version(), "wall_s": wall, "seeds": seeds, "quick": args.quick}
     chosen, why = decide(results, specs)
     text = render(results, meta, chosen, why)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "meta.json").write_text(json.dumps({**meta, "chosen": chosen}, indent=2))
     (out / "table.md").write_text(text)
