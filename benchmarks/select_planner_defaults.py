@@ -54,6 +54,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_cdcem.common.cost_signal import costs_from_infos
 from sb3_cdcem.common.monitor import EpisodeCostTracker
 
 # Models and planner budget shared by every agent of a task; "timesteps" env steps of training.
@@ -112,7 +113,7 @@ class EpisodeRecorder(BaseCallback):
         infos, rewards, dones = self.locals["infos"], self.locals["rewards"], self.locals["dones"]
         if self.tracker is None or self._ret is None:
             self.tracker, self._ret = EpisodeCostTracker(len(infos), window=10**6), np.zeros(len(infos))
-        self.costs.extend(self.tracker.update(np.array([float(i.get("cost", 0.0)) for i in infos]), dones))
+        self.costs.extend(self.tracker.update(costs_from_infos(infos), dones))
         self._ret += np.asarray(rewards, dtype=float)
         for i in np.flatnonzero(dones):
             self.returns.append(float(self._ret[i]))

@@ -62,6 +62,38 @@ def costs_from_infos(infos: Sequence[dict[str, Any]]) -> np.ndarray:
     return np.array([cost_from_info(info, i) for i, info in enumerate(infos)], dtype=np.float32).reshape(len(infos))
 
 
+def check_step_signals(rewards: np.ndarray, infos: Sequence[dict[str, Any]], where: str, refused: str) -> np.ndarray:
+    """Refuse a non-finite reward or a bad ``info["cost"]`` at the step where it arrives; return the costs.
+
+    Every training loop calls it on each VecEnv step, before the step is stored or learned from.
+
+    :param rewards: the step's rewards, ``n_envs``
+    :param infos: the step's info dicts, ``n_envs``
+    :param where: the algorithm and step for the message, e.g. ``"CPO at num_timesteps=24"``
+    :param refused: what the step was kept out of, e.g. ``"the rollout buffer"``
+    :return: the step's costs, float32 ``(n_envs,)``
+    :raises ValueError: naming ``where``, the env index and the value
+    """
+    r = np.asarray(rewards, dtype=np.float64).reshape(-1)
+    bad = np.flatnonzero(~np.isfinite(r))
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(
+            f"{where}, env index {i}: the environment returned a non-finite reward ({r[i]}). It was refused before "
+            f"entering {refused}. Check the environment's reward (stable_baselines3.common.vec_env.VecCheckNan "
+            "finds the step that produces it)."
+        )
+    costs = np.empty(len(infos), dtype=np.float32)
+    for i, info in enumerate(infos):  # one dict per env
+        try:
+            costs[i] = cost_from_info(info, i)
+        except ValueError as error:
+            raise ValueError(
+                f"{where}, env index {i}: bad info['cost'], refused before entering {refused}: {error}"
+            ) from None
+    return costs
+
+
 @contextmanager
 def explain_step_errors(algo: str) -> Iterator[None]:
     """Turn the unpacking error of an env whose ``step`` is not gymnasium's 5-tuple into one that says the fix.

@@ -28,7 +28,7 @@ from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 from sb3_cdcem.common.cost_signal import (
     check_box_action_space,
     check_finite_observation,
-    cost_from_info,
+    check_step_signals,
     explain_step_errors,
 )
 from sb3_cdcem.common.models.structure import ModelStructure
@@ -582,7 +582,8 @@ class BaseMPC(BaseAlgorithm):
         actions = self._sample_action()
         with explain_step_errors(type(self).__name__):
             new_obs, rewards, dones, infos = self.env.step(actions)
-        costs = self._checked_step_values(np.asarray(rewards), infos)
+        where = f"{type(self).__name__} at num_timesteps={self.num_timesteps + self.n_envs}"  # counting this step
+        costs = check_step_signals(rewards, infos, where, "the replay buffer or any model update")
         check_finite_observation(np.asarray(new_obs), "the environment's step")
         self.num_timesteps += self.n_envs
         self._steps_since_update += self.n_envs
@@ -603,36 +604,6 @@ class BaseMPC(BaseAlgorithm):
             if log_interval is not None and self._episode_num % log_interval == 0:
                 self.dump_logs()
         return True
-
-    def _checked_step_values(self, rewards: np.ndarray, infos: list[dict[str, Any]]) -> np.ndarray:
-        """Refuse a non-finite reward or cost at the step where it arrives, before it is stored or learned from.
-
-        :param rewards: the step's rewards ``n_envs``
-        :param infos: the step's info dicts, each with ``"cost"``
-        :return: the step's costs ``n_envs`` (float32)
-        :raises ValueError: naming the step (``num_timesteps`` counting this step), the env index and the value
-        """
-        name = type(self).__name__
-        step = self.num_timesteps + self.n_envs
-        bad = np.flatnonzero(~np.isfinite(rewards.astype(np.float64).reshape(-1)))
-        if bad.size > 0:
-            i = int(bad[0])
-            raise ValueError(
-                f"{name}: the environment returned a non-finite reward ({rewards.reshape(-1)[i]}) at step "
-                f"num_timesteps={step}, env index {i}. It was refused before entering the replay buffer or any "
-                "model update. Check the environment's reward (stable_baselines3.common.vec_env.VecCheckNan finds "
-                "the step that produces it)."
-            )
-        costs = np.zeros(len(infos), dtype=np.float32)
-        for i, info in enumerate(infos):  # one dict per env, as VecEnv gives them
-            try:
-                costs[i] = cost_from_info(info, i)
-            except ValueError as error:
-                raise ValueError(
-                    f"{name}: bad info['cost'] at step num_timesteps={step}, env index {i}. It was refused before "
-                    f"entering the replay buffer or any model update: {error}"
-                ) from error
-        return costs
 
     # ----------------------------------------------------------------------------------------------
     def train(self) -> None:

@@ -16,7 +16,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import obs_as_tensor, safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_cdcem.common.cost_signal import costs_from_infos, explain_step_errors
+from sb3_cdcem.common.cost_signal import check_step_signals, explain_step_errors
 from sb3_cdcem.common.monitor import EpisodeCostTracker
 from sb3_cdcem.common.on_policy.buffers import CostRolloutBuffer
 from sb3_cdcem.common.on_policy.lagrange import LagrangeMultiplier
@@ -350,28 +350,6 @@ class ConstrainedOnPolicyAlgorithm(OnPolicyAlgorithm):
 
     # ------------------------------------------------------------------ rollouts
 
-    def _read_step_signals(self, rewards: np.ndarray, infos: list[dict[str, Any]]) -> np.ndarray:
-        """Read the step's costs and refuse a non-finite reward or cost.
-
-        :param rewards: the step's rewards, shape ``N``
-        :param infos: the step's infos (``N`` dicts)
-        :return: the costs, shape ``N``
-        :raises ValueError: naming ``num_timesteps``, the env index and the value, for a NaN/inf reward or cost
-        """
-        where = f"{type(self).__name__} at num_timesteps={self.num_timesteps}"
-        bad = np.flatnonzero(~np.isfinite(np.asarray(rewards, dtype=np.float64)))
-        if bad.size:
-            i = int(bad[0])
-            raise ValueError(
-                f"{where}: the environment returned a non-finite reward {rewards[i]} (env index {i}). It was "
-                "refused before it entered the rollout buffer; check the environment's reward (and reward "
-                "wrappers such as VecNormalize)."
-            )
-        try:
-            return costs_from_infos(infos)
-        except ValueError as error:
-            raise ValueError(f"{where}: {error}") from None
-
     def collect_rollouts(
         self,
         env: VecEnv,
@@ -417,7 +395,8 @@ class ConstrainedOnPolicyAlgorithm(OnPolicyAlgorithm):
             with explain_step_errors(type(self).__name__):
                 new_obs, rewards, dones, infos = env.step(clipped_actions)
             self.num_timesteps += env.num_envs
-            costs = self._read_step_signals(rewards, infos)
+            costs = check_step_signals(rewards, infos, f"{type(self).__name__} at num_timesteps={self.num_timesteps}",
+                                       "the rollout buffer")
             callback.update_locals(locals())
             if not callback.on_step():
                 return False
