@@ -211,6 +211,13 @@ def test_bounds_are_respected_and_noise_is_reproducible() -> None:
         (dict(momentum=1.0), "momentum"),
         (dict(feasibility_opinion="cce"), "feasibility_opinion"),
         (dict(feasibility_margin=-0.5), "feasibility_margin"),
+        (dict(kappa=float("nan")), "kappa"),
+        (dict(alpha=float("nan")), "alpha"),
+        (dict(n_samples=100.0), "n_samples"),
+        (dict(n_elites="10"), "n_elites"),
+        (dict(cost_threshold=float("inf")), "cost_threshold"),
+        (dict(min_std=-0.1), "min_std"),
+        (dict(normalize="yes"), "normalize"),
     ],
 )
 def test_bad_settings_raise(kwargs: dict, match: str) -> None:

@@ -65,7 +65,7 @@ from sb3_cdcem.common.type_aliases import (
     ConstraintMode,
     FeasibilityOpinion,
 )
-from sb3_cdcem.common.validation import check_choice, check_float
+from sb3_cdcem.common.validation import check_bool, check_choice, check_float, check_int
 
 Objective = Callable[[th.Tensor], "th.Tensor | tuple[th.Tensor, th.Tensor | None]"]
 """Maps samples ``B x N x D`` to values ``B x N``, or to ``(values B x N, constraints B x N)``."""
@@ -117,17 +117,20 @@ class CEMConfig:
 
     def validate(self) -> None:
         """Raise a ``ValueError`` naming the setting that is wrong and how to fix it."""
-        if self.n_samples < 1 or self.n_elites < 1:
-            raise ValueError(f"n_samples and n_elites must be >= 1, got {self.n_samples} and {self.n_elites}.")
+        check_int("n_samples", self.n_samples, minimum=1)
+        check_int("n_elites", self.n_elites, minimum=1, fix="A common choice is n_elites = n_samples // 10.")
         if self.n_elites > self.n_samples:
             raise ValueError(
                 f"n_elites ({self.n_elites}) must not exceed n_samples ({self.n_samples}): "
                 "lower n_elites or raise n_samples (a common choice is n_elites = n_samples // 10)."
             )
-        if self.n_iterations < 1:
-            raise ValueError(f"n_iterations must be >= 1, got {self.n_iterations}.")
-        if self.kappa is not None and self.kappa < 0:
-            raise ValueError(f"kappa must be > 0 (soft elites) or None/0 (hard top-k), got {self.kappa}.")
+        check_int("n_iterations", self.n_iterations, minimum=1)
+        if self.kappa is not None:
+            check_float("kappa", self.kappa, minimum=0.0,
+                        fix="Use kappa > 0 for soft elites, or None / 0 for the hard top-k indicator.")
+        check_float("alpha", self.alpha, fix="alpha is the weight of the reward opinion, in [0, 1].")
+        check_float("cost_threshold", self.cost_threshold,
+                    fix="A plan is feasible when its planned cost is at most cost_threshold (default 0.1).")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(
                 f"alpha must lie in [0, 1] (the weight of the reward opinion; 1 ignores the constraint, "
@@ -141,10 +144,9 @@ class CEMConfig:
         )
         check_float("feasibility_margin", self.feasibility_margin, minimum=0.0,
                     fix="Use a gap >= 0 between feasible and infeasible scores (default 1.0).")
-        if not 0.0 <= self.momentum < 1.0:
-            raise ValueError(f"momentum must lie in [0, 1), got {self.momentum}.")
-        if self.min_std < 0:
-            raise ValueError(f"min_std must be >= 0, got {self.min_std}.")
+        check_float("momentum", self.momentum, minimum=0.0, maximum=1.0, max_inclusive=False)
+        check_float("min_std", self.min_std, minimum=0.0)
+        check_bool("normalize", self.normalize)
 
 
 class CEMInfo(NamedTuple):
