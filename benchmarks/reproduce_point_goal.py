@@ -26,6 +26,7 @@ Run: ``python benchmarks/reproduce_point_goal.py [--parts mb,mf,alpha,report] [-
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import math
 import multiprocessing
@@ -61,12 +62,29 @@ MB_COMMON: dict[str, Any] = dict(
     n_samples=200, n_elites=20, n_iterations=4, horizon=15, ensemble_size=5, n_model_elites=5, n_particles=5,
     learning_starts=200, update_interval=100, dynamics_epochs=20, dynamics_batch_size=512,
 )
-# MPC-CDCEM takes the class's planner defaults (today the paper's pool, so the same as MPC-CDCEM-paper until new
-# defaults are chosen); MPC-CDCEM-paper pins the paper's pool. MPC-CCE is OmniSafe's CCEPETS rule (top-k feasible by
-# return, else the k lowest mean planned costs), MPC-RCE the same on the worst case over particles.
+# MPC-CDCEM takes the class's planner options (opinion, cost aggregation; read from its signature and written into
+# the run's settings) with the shared planner budget above; MPC-CDCEM-paper pins the paper's pool. MPC-CCE is
+# OmniSafe's CCEPETS rule (top-k feasible by return, else the k lowest mean planned costs), MPC-RCE the same on the
+# worst case over particles.
+PLANNER_OPTIONS = ("feasibility_opinion", "feasibility_margin", "cost_aggregation", "cost_quantile", "cost_std_weight")
+
+
+def class_planner_options(cls: type = MPCCDCEM) -> dict[str, Any]:
+    """The class defaults of the planner options, written into MPC-CDCEM's run settings.
+
+    A stored run records its constructor arguments, so with the options spelled out a run made under other class
+    defaults is not reused after the defaults change.
+
+    :param cls: the algorithm class
+    :return: ``{option: default}`` for :data:`PLANNER_OPTIONS`
+    """
+    params = inspect.signature(cls.__init__).parameters
+    return {name: params[name].default for name in PLANNER_OPTIONS}
+
+
 MB_ALGOS: dict[str, tuple[type, dict[str, Any]]] = {
     "MPC-CEM": (MPCCEM, {}),
-    "MPC-CDCEM": (MPCCDCEM, {"latent_horizon": 5}),
+    "MPC-CDCEM": (MPCCDCEM, {"latent_horizon": 5, **class_planner_options()}),
     "MPC-CDCEM-paper": (MPCCDCEM, {"latent_horizon": 5, "feasibility_opinion": "paper", "cost_aggregation": "mean"}),
     "MPC-CCE": (MPCCEM, {"constraint_mode": "hard"}),
     "MPC-RCE": (MPCCEM, {"constraint_mode": "hard", "cost_aggregation": "max"}),
