@@ -7,7 +7,9 @@ violations (chiller starts beyond the second of a day), and the mean time of ``e
 Then, unless ``--no-annual``, a second table puts NSU's annual electricity by end use on Chicago weather
 beside the DOE benchmark of the same building (Buildings Energy Data Book, table 3.6.9: the 498,588 ft2,
 12-floor new large office in Chicago, site energy by end use): the check that the model's HVAC
-electricity is of the right size, independent of the paper's figure.
+electricity is of the right size, independent of the paper's figure. It prints PASS / FAIL for the model's two
+calibration checks: cooling + fans within ``HVAC_RATIO_TOLERANCE`` (1.5x) of the benchmark's, either way, and
+lights + plugs within ``LIGHTS_PLUGS_TOLERANCE`` (5 %).
 
 Run: ``OMP_NUM_THREADS=1 python benchmarks/building_baselines.py``
 """
@@ -27,6 +29,21 @@ DOE_BENCHMARK_KBTU_PER_FT2 = {"cooling": 6.4, "ventilation (fans)": 1.7, "interi
                               "interior equipment": 15.94}
 DOE_BENCHMARK_FT2 = 498_588.0
 KWH_PER_KBTU = 1.0 / 3.41214
+HVAC_RATIO_TOLERANCE = 1.5  # cooling + fans: model / benchmark in [1 / 1.5, 1.5]
+LIGHTS_PLUGS_TOLERANCE = 0.05  # lights + plugs: model / benchmark in [0.95, 1.05]
+
+
+def calibration_checks(hvac_ratio: float, lights_plugs_ratio: float) -> list[tuple[str, bool]]:
+    """The model's two calibration checks against the DOE benchmark, each with its verdict.
+
+    :param hvac_ratio: annual cooling + fans electricity, model / benchmark
+    :param lights_plugs_ratio: annual lights + plugs electricity, model / benchmark
+    :return: ``(description with the numbers, passed)`` per check
+    """
+    hvac_ok = 1.0 / HVAC_RATIO_TOLERANCE <= hvac_ratio <= HVAC_RATIO_TOLERANCE
+    lp_ok = abs(lights_plugs_ratio - 1.0) <= LIGHTS_PLUGS_TOLERANCE + 1e-12  # 1.05 itself passes
+    return [(f"cooling + fans / DOE benchmark = {hvac_ratio:.2f} (within {HVAC_RATIO_TOLERANCE}x either way)", hvac_ok),
+            (f"lights + plugs / DOE benchmark = {lights_plugs_ratio:.3f} (within {LIGHTS_PLUGS_TOLERANCE:.0%})", lp_ok)]
 
 
 def annual_end_uses(weather: str = "chicago") -> dict[str, float]:
@@ -116,11 +133,9 @@ def main() -> None:
     nsu = rows["NSU (default schedule)"]
     ratio = nsu["kwh_weekday"] / PAPER_NSU_KWH_PER_WEEKDAY
     ratio_total = nsu["total_kwh_weekday"] / PAPER_NSU_KWH_PER_WEEKDAY
-    print(f"\nNSU HVAC energy per weekday / paper's: {ratio:.2f} (within a factor of two: {0.5 <= ratio <= 2.0}); "
-          f"NSU building electricity / paper's: {ratio_total:.2f} (within a factor of two: "
-          f"{0.5 <= ratio_total <= 2.0}).")
-    print("Note: the paper calls its 31,320 kWh 'HVAC electric use'; whether it includes lights, plugs or other "
-          "loads (e.g. data-centre IT) is not stated.")
+    print(f"\nNSU HVAC energy per weekday / paper's: {ratio:.2f}; NSU building electricity (HVAC + lights + plugs) / "
+          f"paper's: {ratio_total:.2f}. Not a check: the paper's figure is not reachable by a model of this building "
+          "(docs/building.md, 'Energy: what is compared'); energy is compared as percent saved against NSU.")
     if args.no_annual:
         return
     ours = annual_end_uses("chicago")
@@ -137,6 +152,9 @@ def main() -> None:
     lp = ours["lights and plugs"]
     print(f"| lights and plugs | {lp:,.0f} | {doe_lp:,.0f} | {lp / doe_lp:.2f} |")
     print(f"| electric heating (DOE: gas, not compared) | {ours['electric heating']:,.0f} | - | - |")
+    print("\nCalibration checks (NSU, Chicago, whole year):")
+    for text, ok in calibration_checks(hvac / doe_hvac, lp / doe_lp):
+        print(f"- {text}: {'PASS' if ok else 'FAIL'}")
     summer = PAPER_NSU_KWH_PER_WEEKDAY * 5 * 22 / 1e3
     print(f"\nThe paper's 31,320 kWh per weekday, over the 22 weeks of May-September alone ({summer:,.0f} MWh), is "
           f"{summer / doe_hvac:.1f}x the benchmark's cooling + fans for the whole year.")
