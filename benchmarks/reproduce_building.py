@@ -43,9 +43,12 @@ Full run (3 seeds, 27 jobs and 5 sweep jobs)::
 
     OMP_NUM_THREADS=1 python benchmarks/reproduce_building.py --jobs 2
 
-Cost: an extrapolation from ``--time-probe 50`` (the seed collection, the first model fit and 50 planned and 50
-test steps of MPC-CDCEM and MPC-CEM, one process, one thread, on the 2-core machine beside other work), not a timed
-full run: see ``docs/building.md`` ("How to run") for the numbers.
+Cost: **an extrapolation, not a timed run**, from ``--time-probe 50`` (one process, one torch thread, on the 2-core
+machine shared with other jobs, full settings): MPC-CDCEM's seed collection 33 s (22,032 steps), first model fit
+51 s, refit 46 s, 0.51 s per planned or test step; MPC-CEM 17 s, 10 s, 9 s, 0.24 s; CPO 1.6 ms per step. So an
+MPC-CDCEM job takes about 24 min, an MPC-CEM job 14 min, a CPO job 1.3 min, and the whole run about 6.3 CPU hours:
+about 3.1 h with ``--jobs 2`` on two free cores (about 24 min, the longest job, with 16 cores). Each further
+``--plan-weeks`` adds about 14 min to every MPC-CDCEM job.
 
 Smoke run (a few minutes: 2 seeds, 2 processes, 2 seed days, one planned day, a one-day test; writes to
 ``docs/results/building_quick/``)::
