@@ -195,3 +195,16 @@ def test_resume_reuses_matching_run_files_without_a_process(rb: ModuleType, tmp_
     assert rb.cached({**job, "settings": {**s, "seed_policy": "random"}}) is None
     (tmp_path / "traces" / records[rb.job_name(job)]["traces"]["comfort"]).unlink()
     assert rb.cached(job) is None  # a missing trace: rerun
+
+
+def test_train_mpc_keeps_the_seed_data_and_plans_after_it(rb: ModuleType) -> None:
+    s = _tiny_settings(rb, seed_days=1, plan_weeks=48 / 1008)
+    s["mpc"] = {**s["mpc"], "update_interval": 24}
+    agent, timings = rb.train_mpc("MPC-CEM", "comfort", s, seed=0)
+    buf = agent.replay_buffer
+    assert buf.size() == 144 + 48 and timings["seed_steps"] == 144
+    assert agent.num_timesteps == 48 and agent._n_updates == 2  # learn's two refits (learn restarts the counter)
+    env = gym.make("SafeBuildingComfort-v0", episode_days=7)
+    first, _ = env.reset(seed=0, options={"start": (5, 1)})
+    np.testing.assert_allclose(buf.observations[0, 0], first)  # the seed data is still there, first
+    assert timings["first_fit"] > 0 and timings["planning"] > 0
