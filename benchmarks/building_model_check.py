@@ -111,21 +111,19 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="the reproduction's --quick budgets")
     parser.add_argument("--cache", type=Path, default=None, help="save the trained agent here, or load it if present")
     args = parser.parse_args()
-    s = R.settings(args.quick, argparse.Namespace(train_days=None, random_days=None, test_days=None, cpo_steps=None,
-                                                  alpha=None, alphas=None))
+    s = R.settings(args.quick, argparse.Namespace())
     if args.cache is not None and args.cache.exists():
         from sb3_cdcem import MPCCDCEM
 
         agent = MPCCDCEM.load(args.cache, env=R.make_mpc("MPC-CDCEM", "comfort", s, args.seed).get_env())
     else:
-        agent = R.make_mpc("MPC-CDCEM", "comfort", s, args.seed)
-        agent.learn(s["train_days"] * R.STEPS_PER_DAY)
+        agent, _ = R.train_mpc("MPC-CDCEM", "comfort", s, args.seed)
         if args.cache is not None:
             agent.save(args.cache)
     threshold = float(s["mpc"].get("cost_threshold", 0.1))
     rows = [check(agent.policy, float(o), s["test_days"], args.stride, threshold) for o in args.offsets.split(",")]
-    print(f"\nMPC-CDCEM's learned model (comfort experiment, seed {args.seed}, {s['train_days']} training days, "
-          f"{s['random_days']} random), Dulles test week, windows of H = {agent.policy.horizon} steps every "
+    print(f"\nMPC-CDCEM's learned model (comfort experiment, seed {args.seed}, {s['seed_days']} days of seed data, "
+          f"{s['plan_weeks']} planning week(s)), Dulles test week, windows of H = {agent.policy.horizon} steps every "
           f"{args.stride} steps; flagged = predicted expected violations > {threshold}\n")
     print("| offset [K] | violations in the week | windows | windows with a violation | flagged of them "
           "| false alarms | with the true occupancy and clothing: flagged / false alarms "
