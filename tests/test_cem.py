@@ -109,8 +109,9 @@ def test_alpha_one_ignores_the_constraint() -> None:
 
 
 def test_alpha_zero_ignores_the_reward() -> None:
+    """With the paper's pool (Eq. 3) at alpha = 0 only the violations speak (the ranked opinion ranks by return)."""
     start = th.tensor([[2.0, 0.3]], dtype=th.float64)
-    config = CEMConfig(n_samples=100, n_elites=10, n_iterations=5, kappa=1.0, alpha=0.0)
+    config = CEMConfig(n_samples=100, n_elites=10, n_iterations=5, kappa=1.0, alpha=0.0, feasibility_opinion="paper")
 
     def other_reward(x: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         value, cost = _obstacle_objective(x)
