@@ -115,6 +115,7 @@ def test_reset_num_timesteps_starts_the_counters_again() -> None:
     first = model.replay_buffer.size()
     model.learn(EPISODE)  # reset_num_timesteps=True: a new run (the replay buffer is kept)
     costs = model.replay_buffer.costs[first : first + EPISODE, 0]
-    assert model.num_timesteps == EPISODE and model._n_updates == 0  # 30 steps: no update yet in the new run
+    # 30 steps: no update yet in the new run; _n_updates counts the model's life's updates, as in SB3
+    assert model.num_timesteps == EPISODE and model._n_updates == 1
     assert model.total_violations == int(np.count_nonzero(costs > 0))
     assert list(model.ep_cost_buffer) == [float(costs.sum())]

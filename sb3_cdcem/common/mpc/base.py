@@ -2,7 +2,9 @@
 
 Algorithm 1 of the paper: seed the replay buffer with random steps, then act with the planner; every
 ``update_interval`` steps fit the dynamics ensemble (and the learned cost and reward models), then take
-decoder steps through the differentiable planner on replay states.
+decoder steps through the differentiable planner on replay states. The seed data may also come from elsewhere:
+logged transitions (:meth:`BaseMPC.add_transitions`) or an existing controller run in the env
+(:meth:`BaseMPC.collect_seed_data`), fitted on with :meth:`BaseMPC.fit_models` before ``learn``.
 """
 
 from __future__ import annotations
@@ -12,17 +14,18 @@ import pathlib
 import sys
 import time
 from collections import deque
-from typing import Any, ClassVar, TypeVar
+from collections.abc import Callable
+from typing import Any, ClassVar, Protocol, TypeVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm, maybe_make_env
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import safe_mean
+from stable_baselines3.common.utils import check_for_correct_spaces, safe_mean, update_learning_rate
 from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 
 from sb3_cdcem.common.cost_signal import (
@@ -56,6 +59,38 @@ from sb3_cdcem.common.validation import check_bool, check_choice, check_float, c
 SelfBaseMPC = TypeVar("SelfBaseMPC", bound="BaseMPC")
 
 
+class Predictor(Protocol):
+    """A controller with stable-baselines3's ``predict`` (an SB3 model, a rule-based controller)."""
+
+    def predict(
+        self, observation: Any, state: Any = ..., episode_start: Any = ..., deterministic: bool = ...
+    ) -> tuple[Any, Any]:
+        """:return: the actions for the batch of observations ``n_envs x O`` and the controller's new state"""
+        ...
+
+
+Controller = Predictor | Callable[[np.ndarray], np.ndarray]
+"""What :meth:`BaseMPC.collect_seed_data` runs: an object with SB3's ``predict`` or a callable ``obs -> actions``
+on the batch ``n_envs x O`` (returning ``n_envs x A``)."""
+
+
+def _finite_index(name: str, values: np.ndarray, what: str) -> None:
+    """Refuse NaN / inf in ``values``, naming the argument and the first bad index.
+
+    :param name: the argument's name
+    :param values: the array (any shape, first axis the transition index)
+    :param what: the method, for the message
+    """
+    bad = np.argwhere(~np.isfinite(values))
+    if bad.size:
+        index = tuple(int(i) for i in bad[0])
+        at = index[0] if len(index) == 1 else index
+        raise ValueError(
+            f"{what}: {name} holds a non-finite value ({values[index]}) at index {at} (transition {index[0]}); "
+            f"{len(bad)} non-finite entries in all. Drop or repair those transitions: nothing was stored."
+        )
+
+
 class BaseMPC(BaseAlgorithm):
     """Model-predictive control with a learned PETS-style ensemble and a (constrained, differentiable) CEM.
 
@@ -66,7 +101,13 @@ class BaseMPC(BaseAlgorithm):
     Training counters (``total_violations``, ``ep_cost_buffer``, ``_n_updates``, the update schedule) live in an
     :class:`~sb3_cdcem.common.monitor.EpisodeCostTracker` and attributes that ``save`` / ``load`` keep, so a run
     resumed with ``learn(..., reset_num_timesteps=False)`` keeps counting; ``reset_num_timesteps=True`` starts
-    them again.
+    them again, except ``_n_updates``, which counts every model fit of the model's life (as SB3's algorithms do,
+    fits by :meth:`fit_models` included).
+
+    Data the planner did not collect: :meth:`add_transitions` stores logged transitions (a building's BMS log),
+    :meth:`collect_seed_data` runs an existing controller in the env, and :meth:`fit_models` fits the models on
+    the buffer as it is (no ``learn`` needed). ``learning_starts`` counts the transitions already in the buffer:
+    once it holds that many, ``learn`` plans from its first step (see ``docs/algorithms/mpc_cdcem.md``).
 
     :param policy: ``"MlpPolicy"`` (or the policy class)
     :param env: the environment (gymnasium env, VecEnv or registered id); it must give ``info["cost"]``
@@ -98,7 +139,9 @@ class BaseMPC(BaseAlgorithm):
     :param feasibility_margin: gap between the lowest feasible and the best infeasible score of ``"ranked"``, ``>= 0``
     :param gamma: discount of the planned return
     :param buffer_size: replay buffer size
-    :param learning_starts: random steps before the planner acts (the seed data of Algorithm 1)
+    :param learning_starts: random steps before the planner acts (the seed data of Algorithm 1). The planner acts
+        once this run's ``num_timesteps`` or the transitions stored in the replay buffer (seed data included)
+        reach it; model updates start then too
     :param update_interval: environment steps between two model (and decoder) updates
     :param dynamics_epochs: epochs of ensemble fitting per update (the paper: 50)
     :param dynamics_batch_size: minibatch size of ensemble fitting (the paper: 512)
@@ -499,6 +542,300 @@ class BaseMPC(BaseAlgorithm):
         self.replay_buffer = buffer
 
     # ----------------------------------------------------------------------------------------------
+    def _n_stored(self) -> int:
+        """:return: transitions in the replay buffer (over all envs; 0 before the models are set up)"""
+        buffer = getattr(self, "replay_buffer", None)
+        return 0 if buffer is None else int(buffer.size()) * buffer.n_envs
+
+    def _warmed_up(self) -> bool:
+        """Whether ``learning_starts`` is reached: by this run's steps or by the transitions already stored."""
+        return self.num_timesteps >= self.learning_starts or self._n_stored() >= self.learning_starts
+
+    def _require_buffer(self, what: str) -> CostReplayBuffer:
+        """:return: the replay buffer; a ``ValueError`` when the models are not set up yet"""
+        buffer = getattr(self, "replay_buffer", None)
+        if buffer is None:
+            raise ValueError(
+                f"{type(self).__name__}.{what} needs the replay buffer, built with the models: construct the model "
+                "with an env (or load it) first."
+            )
+        return buffer
+
+    def add_transitions(
+        self,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        costs: np.ndarray,
+        next_obs: np.ndarray,
+        dones: np.ndarray,
+        truncated: np.ndarray | None = None,
+    ) -> int:
+        """Store transitions that the planner did not collect (logged data of an existing controller).
+
+        Everything is checked before anything is stored. The actions are stored as ``learn`` stores them: raw env
+        actions (not rescaled to ``[-1, 1]``), which must lie inside the action space (a logged action outside
+        it is refused, not clipped: the env might have received another one). The transitions do not count into
+        ``num_timesteps`` or the episode-cost statistics (they are not this model's env steps), but they count
+        towards ``learning_starts``. With a buffer of ``n_envs > 1`` columns, ``T`` must be a multiple of
+        ``n_envs``: env column ``e`` gets the ``e``-th contiguous block of ``T / n_envs`` transitions, so a
+        sequence stays in order. When the buffer is full the oldest transitions are overwritten, as in ``learn``.
+        Call :meth:`fit_models` afterwards to fit the models on them.
+
+        :param obs: observations ``T x O``
+        :param actions: actions ``T x A`` (``T`` when ``A == 1``), in the env's units
+        :param rewards: rewards ``T``
+        :param costs: per-step constraint costs ``T`` (what ``info["cost"]`` would hold)
+        :param next_obs: next observations ``T x O`` (at an episode end, the terminal observation)
+        :param dones: ``T`` booleans: the episode ended at this step (terminated or truncated, as a VecEnv's dones)
+        :param truncated: ``T`` booleans, the time-limit ends among ``dones`` (stored as SB3 stores
+            ``info["TimeLimit.truncated"]``); mark the last step of a log that stops mid-episode as done and
+            truncated. ``None``: no truncation
+        :return: the number of transitions stored, ``T``
+        :raises ValueError: naming the argument, for a wrong shape, a non-finite value (with its index), an action
+            outside the action space (with its index), a truncation that is not a done, or ``T`` not a multiple of
+            ``n_envs``
+        """
+        what = f"{type(self).__name__}.add_transitions"
+        buffer = self._require_buffer("add_transitions")
+        assert isinstance(self.action_space, spaces.Box) and self.observation_space.shape is not None
+        obs_dim, act_dim = int(self.observation_space.shape[0]), int(self.action_space.shape[0])
+
+        def as_array(name: str, value: Any) -> np.ndarray:
+            try:
+                return np.asarray(value, dtype=np.float64)
+            except (TypeError, ValueError) as error:
+                raise ValueError(
+                    f"{what}: {name} must be a numeric array, got {type(value).__name__}: {error}"
+                ) from None
+
+        o, o2 = as_array("obs", obs), as_array("next_obs", next_obs)
+        if o.ndim != 2 or o.shape[1] != obs_dim or o.shape[0] < 1:
+            raise ValueError(f"{what}: obs must have shape T x {obs_dim} (T >= 1 transitions), got {o.shape}.")
+        t = o.shape[0]
+        a = as_array("actions", actions)
+        if act_dim == 1 and a.shape == (t,):
+            a = a[:, None]
+        arrays = {"obs": o, "actions": a, "next_obs": o2, "rewards": as_array("rewards", rewards),
+                  "costs": as_array("costs", costs)}
+        expected = {"obs": (t, obs_dim), "actions": (t, act_dim), "next_obs": (t, obs_dim), "rewards": (t,),
+                    "costs": (t,)}
+        flags: dict[str, np.ndarray] = {}
+        for name, value in (("dones", dones), ("truncated", truncated)):
+            flag = np.zeros(t, dtype=bool) if value is None else np.asarray(value)
+            if flag.shape != (t,):
+                raise ValueError(f"{what}: {name} must have shape ({t},) (T = len(obs)), got {flag.shape}.")
+            if flag.dtype != np.bool_:
+                if not np.issubdtype(flag.dtype, np.number) or not np.all((flag == 0) | (flag == 1)):
+                    raise ValueError(f"{what}: {name} must hold booleans (or 0 / 1), got dtype {flag.dtype}.")
+                flag = flag.astype(bool)
+            flags[name] = flag
+        for name, value in arrays.items():
+            if value.shape != expected[name]:
+                shape = " x ".join(str(n) for n in expected[name])
+                raise ValueError(f"{what}: {name} must have shape {shape} (T = len(obs) = {t}), got {value.shape}.")
+            _finite_index(name, value, what)
+        low, high = self.action_space.low, self.action_space.high
+        stored = a.astype(self.action_space.dtype)  # compared as stored, so float64 rounding is no violation
+        outside = np.argwhere((stored < low) | (stored > high))
+        if outside.size:
+            i, j = (int(k) for k in outside[0])
+            raise ValueError(
+                f"{what}: actions[{i}, {j}] = {a[i, j]} is outside the action space [{low[j]}, {high[j]}] "
+                f"({len(outside)} entries outside in all). {type(self).__name__} stores the actions the env received, "
+                "in the env's units: pass those (clip them with np.clip(actions, low, high) if the actuator clipped "
+                "them), or fix the action space. Nothing was stored."
+            )
+        bad = np.flatnonzero(flags["truncated"] & ~flags["dones"])
+        if bad.size:
+            raise ValueError(
+                f"{what}: truncated[{int(bad[0])}] is True but dones[{int(bad[0])}] is False: a truncation ends the "
+                "episode. Pass dones = terminated | truncated (as a VecEnv's dones)."
+            )
+        n_envs = buffer.n_envs
+        if t % n_envs != 0:
+            raise ValueError(
+                f"{what}: the buffer has n_envs={n_envs} env columns and T={t} is not a multiple of it: pass a "
+                f"multiple (drop the last {t % n_envs} transitions, or add them with the next batch)."
+            )
+
+        def columns(x: np.ndarray) -> np.ndarray:  # T x ... -> (T / n_envs) x n_envs x ..., block e in column e
+            return np.swapaxes(x.reshape(n_envs, t // n_envs, *x.shape[1:]), 0, 1)
+
+        buffer.extend(
+            columns(o), columns(o2), columns(stored), columns(arrays["rewards"]), columns(flags["dones"]),
+            columns(arrays["costs"]), columns(flags["truncated"]),
+        )
+        return t
+
+    def collect_seed_data(
+        self,
+        controller: Controller,
+        n_steps: int,
+        env: GymEnv | str | None = None,
+        reset_options: dict[str, Any] | None = None,
+        deterministic: bool = True,
+    ) -> dict[str, float]:
+        """Run an existing controller in the env and store its transitions, as ``learn`` stores its own.
+
+        The steps go through ``learn``'s path: the cost contract (``info["cost"]``), the checks of non-finite
+        observations, rewards and costs, the terminal observations and time-limit truncations, the episode
+        statistics (``ep_info_buffer``, ``ep_cost_buffer``, ``total_violations``). They count into
+        ``num_timesteps`` and the update schedule, like ``learning_starts`` random steps, so
+        ``learn(..., reset_num_timesteps=False)`` continues the run (and the episode in progress); with
+        ``reset_num_timesteps=True`` the stored transitions still count towards ``learning_starts``. No model is
+        fitted here: call :meth:`fit_models`. The controller's actions are clipped to the action bounds (as
+        ``learn`` clips the planner's); the clipped actions are stored, as the env received them.
+
+        :param controller: an object with SB3's ``predict(obs, state, episode_start, deterministic)`` (an SB3
+            model, :class:`~sb3_cdcem.envs.building.controllers.NSUController`), or a callable ``obs -> actions``;
+            it gets the batch ``n_envs x O`` and returns ``n_envs x A``
+        :param n_steps: transitions to collect (over all envs; rounded up to a multiple of ``n_envs``)
+        :param env: ``None``: the model's env (the episode in progress goes on, or it is reset when there is
+            none); else another env with the same spaces and ``n_envs`` (wrapped as the model wraps its env,
+            reset first; the model's env and its episode are left as they were)
+        :param reset_options: reset the env first with these options (``VecEnv.set_options``: every env gets them
+            for this reset; later automatic resets get none)
+        :param deterministic: passed to ``controller.predict``
+        :return: ``steps`` (transitions stored), ``episodes`` (finished), ``cost`` (summed), ``violations`` (steps
+            with cost > 0)
+        :raises ValueError: for a bad controller, ``n_steps``, env or action, and (as ``learn``) for a non-finite
+            observation, reward or cost, naming the step
+        """
+        what = f"{type(self).__name__}.collect_seed_data"
+        has_predict = callable(getattr(controller, "predict", None))
+        if not (has_predict or callable(controller)):
+            raise ValueError(
+                f"{what}: controller must have SB3's predict(obs, state, episode_start, deterministic) or be a "
+                f"callable obs -> actions, got {controller!r}."
+            )
+        n_steps = check_int("n_steps", n_steps, minimum=1, fix="Pass the number of transitions to collect.")
+        check_bool("deterministic", deterministic)
+        if reset_options is not None and not isinstance(reset_options, dict):
+            raise ValueError(f"{what}: reset_options must be None or a dict of reset options, got {reset_options!r}.")
+        buffer = self._require_buffer("collect_seed_data")
+        own = env is None
+        if env is None:
+            if self.env is None:
+                raise ValueError(f"{what}: the model has no env: pass env=..., or call set_env first.")
+            target = self.env
+        else:
+            target = self._wrap_env(maybe_make_env(env, self.verbose), self.verbose)
+            check_for_correct_spaces(target, self.observation_space, self.action_space)
+            if target.num_envs != buffer.n_envs:
+                raise ValueError(
+                    f"{what}: env has {target.num_envs} envs, the replay buffer {buffer.n_envs}: pass an env with "
+                    f"n_envs={buffer.n_envs}."
+                )
+            if unwrap_vec_normalize(target) is not None:
+                raise ValueError(f"{what}: remove the VecNormalize wrapper ({type(self).__name__} stores raw data).")
+        saved = (self.env, self._last_obs, self._last_episode_starts, self._cost_tracker.running.copy())
+        if self.ep_info_buffer is None or self.ep_success_buffer is None:
+            self.ep_info_buffer = deque(maxlen=self._stats_window_size)
+            self.ep_success_buffer = deque(maxlen=self._stats_window_size)
+        callback = CallbackList([])
+        callback.init_callback(self)
+        state: Any = None
+        assert isinstance(self.action_space, spaces.Box)
+        low, high, act_dim = self.action_space.low, self.action_space.high, int(self.action_space.shape[0])
+
+        def act() -> np.ndarray:
+            nonlocal state
+            assert self._last_obs is not None
+            obs = np.asarray(self._last_obs)
+            if has_predict:
+                actions, state = controller.predict(  # type: ignore[union-attr]
+                    obs, state=state, episode_start=self._last_episode_starts, deterministic=deterministic
+                )
+            else:
+                actions = controller(obs)  # type: ignore[operator]
+            out = np.asarray(actions, dtype=np.float64)
+            if out.shape == (act_dim,) and target.num_envs == 1:
+                out = out[None]
+            if out.shape != (target.num_envs, act_dim):
+                raise ValueError(
+                    f"{what}: the controller returned actions of shape {out.shape} for observations of shape "
+                    f"{obs.shape}; expected {target.num_envs} x {act_dim} (n_envs x action dim)."
+                )
+            if not np.all(np.isfinite(out)):
+                raise ValueError(
+                    f"{what}: the controller returned a non-finite action {out.tolist()} at num_timesteps="
+                    f"{self.num_timesteps + target.num_envs}; nothing of this step was stored."
+                )
+            return np.clip(out, low, high).astype(self.action_space.dtype)
+
+        tracker = self._cost_tracker
+        start = (tracker.total_episodes, tracker.total_violations)
+        steps, cost = 0, 0.0
+        try:
+            if not own:
+                self.env, self._last_obs = target, None
+            if reset_options is not None or self._last_obs is None:
+                if reset_options is not None:
+                    target.set_options(reset_options)
+                self._last_obs = target.reset()  # type: ignore[assignment]
+                self._last_episode_starts = np.ones((target.num_envs,), dtype=bool)
+                tracker.reset(target.num_envs)
+                self._plans = None
+            elif tracker.n_envs != target.num_envs:
+                tracker.reset(target.num_envs)
+            while steps < n_steps:
+                costs = self._collect_step(callback, None, act)
+                assert costs is not None  # the empty callback list never stops
+                steps += target.num_envs
+                cost += float(costs.sum())
+        finally:
+            if not own:
+                self.env, self._last_obs, self._last_episode_starts = saved[0], saved[1], saved[2]
+                tracker.running = saved[3]
+        return {"steps": steps, "episodes": tracker.total_episodes - start[0],
+                "cost": cost, "violations": tracker.total_violations - start[1]}
+
+    def fit_models(self, decoder: bool = False) -> dict[str, float]:
+        """Fit the dynamics ensemble and the learned cost and reward models on the replay buffer as it is.
+
+        The fit of an update of ``learn`` (the same epochs, batch sizes, optimizers and seeding), usable right after
+        construction or ``load`` (no ``learn`` and no logger needed; nothing is logged, the losses are returned).
+        It counts as an update: ``_n_updates`` grows by one (kept by the next ``learn``, as SB3 keeps it) and the
+        update schedule starts again, so the next refit comes ``update_interval`` steps later.
+
+        :param decoder: also take the ``decoder_gradient_steps`` decoder steps of an update (they plan on replay
+            states with the just-fitted models); only for a model with a decoder (``latent_horizon`` set)
+        :return: ``dynamics_loss``, ``dynamics_val_mse``, ``cost_model_loss`` and ``cost_model_accuracy`` (when the
+            cost is learned), ``reward_model_loss`` (when the reward is learned), ``decoder_objective`` (decoder
+            steps taken), ``n_transitions`` (fitted on) and ``n_updates``
+        :raises ValueError: when the replay buffer is empty, or ``decoder=True`` without a decoder
+        """
+        check_bool("decoder", decoder)
+        buffer = self._require_buffer("fit_models")
+        if buffer.size() == 0:
+            raise ValueError(
+                f"{type(self).__name__}.fit_models fits on the replay buffer, which is empty: store data first "
+                "(add_transitions, collect_seed_data or learn)."
+            )
+        policy = self.policy
+        if decoder and policy.decoder_optimizer is None:
+            raise ValueError(
+                f"{type(self).__name__}.fit_models(decoder=True): the model has no decoder (latent_horizon=None); "
+                "use decoder=False."
+            )
+        policy.set_training_mode(True)
+        try:
+            gen = self._update_generator()
+            stats = self._fit(gen)
+            if decoder and self.decoder_gradient_steps > 0:
+                assert policy.decoder_optimizer is not None
+                update_learning_rate(policy.decoder_optimizer, self.lr_schedule(self._current_progress_remaining))
+                stats["decoder_objective"] = self._decoder_steps(gen)
+        finally:
+            policy.set_training_mode(False)
+        self._n_updates += 1
+        self._steps_since_update = 0
+        stats["n_transitions"] = float(self._n_stored())
+        stats["n_updates"] = float(self._n_updates)
+        return stats
+
+    # ----------------------------------------------------------------------------------------------
     def predict(
         self,
         observation: np.ndarray | dict[str, np.ndarray],
@@ -512,7 +849,7 @@ class BaseMPC(BaseAlgorithm):
     def _sample_action(self) -> np.ndarray:
         """Actions for the current observations: random during ``learning_starts``, else planned."""
         assert self._last_obs is not None and self._last_episode_starts is not None
-        if self.num_timesteps < self.learning_starts:
+        if not self._warmed_up():
             return np.stack([self.action_space.sample() for _ in range(self.n_envs)])
         start = time.perf_counter()
         obs = th.as_tensor(self._last_obs, device=self.device, dtype=th.float32).reshape(self.n_envs, -1)
@@ -542,8 +879,10 @@ class BaseMPC(BaseAlgorithm):
         :param log_interval: episodes between two log dumps
         :param tb_log_name: name of the TensorBoard run (default: the class name, as SB3 does)
         :param reset_num_timesteps: start a new run: reset the step counter and the run's counters (violations,
-            episode costs, updates, the update schedule). False continues a run, also after ``load`` (pass the
-            replay buffer back with :meth:`load_replay_buffer`)
+            episode costs, the update schedule; ``_n_updates`` is kept, as in SB3). False continues a run, also
+            after ``load`` (pass the replay buffer back with :meth:`load_replay_buffer`) or
+            :meth:`collect_seed_data`. The replay buffer is kept either way: when it already holds
+            ``learning_starts`` transitions, the planner acts from the first step
         :param progress_bar: show a progress bar (tqdm and rich)
         :return: the trained model
         :raises ValueError: when a step gives a non-finite observation, reward or ``info["cost"]`` (naming the
@@ -556,9 +895,9 @@ class BaseMPC(BaseAlgorithm):
         assert self.env is not None
         if reset_num_timesteps:
             # A new run: its counters start again (a resumed run, reset_num_timesteps=False, keeps them).
+            # _n_updates counts every fit of the model's life (fit_models before learn included), as in SB3.
             self._cost_tracker = EpisodeCostTracker(self.n_envs, self._stats_window_size)
             self._steps_since_update = 0
-            self._n_updates = 0
             self._plans = None
         elif env_reset or self._cost_tracker.n_envs != self.n_envs:
             # The env started new episodes (after load or set_env): drop the unfinished episodes' sums only.
@@ -566,20 +905,28 @@ class BaseMPC(BaseAlgorithm):
             self._plans = None
         callback.on_training_start(locals(), globals())
         while self.num_timesteps < total_timesteps:
-            if not self._collect_step(callback, log_interval):
+            if self._collect_step(callback, log_interval) is None:
                 break
-            if self.num_timesteps >= self.learning_starts and self._steps_since_update >= self.update_interval:
+            if self._warmed_up() and self._steps_since_update >= self.update_interval:
                 self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
                 self.train()
                 self._steps_since_update = 0
         callback.on_training_end()
         return self
 
-    def _collect_step(self, callback: BaseCallback, log_interval: int) -> bool:
-        """One step of every env; returns False when a callback asks to stop."""
+    def _collect_step(
+        self, callback: BaseCallback, log_interval: int | None, act: Callable[[], np.ndarray] | None = None
+    ) -> np.ndarray | None:
+        """One step of every env, stored in the replay buffer.
+
+        :param callback: its ``on_step`` returning False stops (the step is then not stored)
+        :param log_interval: episodes between two log dumps (None: no dump)
+        :param act: the actions ``n_envs x A`` for ``_last_obs`` (None: :meth:`_sample_action`, random or planned)
+        :return: the step's costs ``n_envs``, or None when the callback asks to stop
+        """
         assert self.env is not None and self._last_obs is not None
         check_finite_observation(np.asarray(self._last_obs), "the environment's reset/step")
-        actions = self._sample_action()
+        actions = self._sample_action() if act is None else act()
         with explain_step_errors(type(self).__name__):
             new_obs, rewards, dones, infos = self.env.step(actions)
         where = f"{type(self).__name__} at num_timesteps={self.num_timesteps + self.n_envs}"  # counting this step
@@ -589,7 +936,7 @@ class BaseMPC(BaseAlgorithm):
         self._steps_since_update += self.n_envs
         callback.update_locals(locals())
         if not callback.on_step():
-            return False
+            return None
         self._update_info_buffer(infos, dones)
         n_finished = len(self._cost_tracker.update(costs, dones))
         next_obs = np.array(new_obs, copy=True)
@@ -603,39 +950,53 @@ class BaseMPC(BaseAlgorithm):
             self._episode_num += 1
             if log_interval is not None and self._episode_num % log_interval == 0:
                 self.dump_logs()
-        return True
+        return costs
 
     # ----------------------------------------------------------------------------------------------
     def train(self) -> None:
-        """Fit the dynamics, cost and reward models on the replay buffer, then take decoder steps."""
+        """Fit the dynamics, cost and reward models on the replay buffer, then take decoder steps (logged)."""
         policy = self.policy
         policy.set_training_mode(True)
-        data = self.replay_buffer.all_transitions()
-        gen = th.Generator(device=self.device).manual_seed(int(self.num_timesteps) + policy.seed)
-        stats = policy.dynamics.fit(
-            data.observations, data.actions, data.next_observations, epochs=self.dynamics_epochs,
-            batch_size=self.dynamics_batch_size, optimizer=policy.dynamics_optimizer, generator=gen,
-        )
-        self.logger.record("train/dynamics_loss", stats["train_loss"])
-        self.logger.record("train/dynamics_val_mse", stats["val_mse"])
-        if policy.cost_model is not None and policy.cost_optimizer is not None:
-            cstats = policy.cost_model.fit(
-                data.next_observations, data.costs, epochs=self.cost_epochs, batch_size=self.model_batch_size,
-                optimizer=policy.cost_optimizer, generator=gen,
-            )
-            self.logger.record("train/cost_model_loss", cstats["cost_model_loss"])
-            self.logger.record("train/cost_model_accuracy", cstats["cost_model_accuracy"])
-        if policy.reward_model is not None and policy.reward_optimizer is not None:
-            rstats = policy.reward_model.fit(
-                data.observations, data.actions, data.next_observations, data.rewards, epochs=self.reward_epochs,
-                batch_size=self.model_batch_size, optimizer=policy.reward_optimizer, generator=gen,
-            )
-            self.logger.record("train/reward_model_loss", rstats["reward_model_loss"])
+        gen = self._update_generator()
+        for key, value in self._fit(gen).items():
+            self.logger.record(f"train/{key}", value)
         if policy.has_decoder and self.decoder_gradient_steps > 0:
             self.train_decoder(gen)
         self._n_updates += 1
         self.logger.record("train/n_updates", self._n_updates)
         policy.set_training_mode(False)
+
+    def _update_generator(self) -> th.Generator:
+        """The noise generator of one update (fit and decoder steps), seeded by ``num_timesteps`` and the seed."""
+        return th.Generator(device=self.device).manual_seed(int(self.num_timesteps) + self.policy.seed)
+
+    def _fit(self, generator: th.Generator) -> dict[str, float]:
+        """Fit the dynamics ensemble and the learned cost and reward models on every stored transition.
+
+        :param generator: the generator of the minibatches and bootstraps (on the policy's device)
+        :return: the losses (the ``train/`` keys of the logger without the prefix)
+        """
+        policy = self.policy
+        data = self.replay_buffer.all_transitions()
+        stats = policy.dynamics.fit(
+            data.observations, data.actions, data.next_observations, epochs=self.dynamics_epochs,
+            batch_size=self.dynamics_batch_size, optimizer=policy.dynamics_optimizer, generator=generator,
+        )
+        out = {"dynamics_loss": float(stats["train_loss"]), "dynamics_val_mse": float(stats["val_mse"])}
+        if policy.cost_model is not None and policy.cost_optimizer is not None:
+            cstats = policy.cost_model.fit(
+                data.next_observations, data.costs, epochs=self.cost_epochs, batch_size=self.model_batch_size,
+                optimizer=policy.cost_optimizer, generator=generator,
+            )
+            out["cost_model_loss"] = float(cstats["cost_model_loss"])
+            out["cost_model_accuracy"] = float(cstats["cost_model_accuracy"])
+        if policy.reward_model is not None and policy.reward_optimizer is not None:
+            rstats = policy.reward_model.fit(
+                data.observations, data.actions, data.next_observations, data.rewards, epochs=self.reward_epochs,
+                batch_size=self.model_batch_size, optimizer=policy.reward_optimizer, generator=generator,
+            )
+            out["reward_model_loss"] = float(rstats["reward_model_loss"])
+        return out
 
     def train_decoder(self, generator: th.Generator) -> None:
         """Take ``decoder_gradient_steps`` decoder steps on replay states (the decoder part of :meth:`train`).
@@ -657,6 +1018,16 @@ class BaseMPC(BaseAlgorithm):
         if self.replay_buffer.size() == 0:
             raise ValueError("train_decoder samples replay states: collect some steps (learn) first.")
         self._update_learning_rate(policy.decoder_optimizer)
+        self.logger.record("train/decoder_objective", self._decoder_steps(generator))
+
+    def _decoder_steps(self, generator: th.Generator) -> float:
+        """The decoder steps of :meth:`train_decoder` (checked there), without logging.
+
+        :param generator: the noise generator of the planner and the rollouts (on the policy's device)
+        :return: the mean objective ``J`` over the steps
+        """
+        policy = self.policy
+        assert policy.decoder_optimizer is not None
         frozen = [m for m in (policy.dynamics, policy.cost_model, policy.reward_model) if m is not None]
         for module in frozen:
             module.requires_grad_(False)
@@ -675,7 +1046,7 @@ class BaseMPC(BaseAlgorithm):
         finally:
             for module in frozen:
                 module.requires_grad_(True)
-        self.logger.record("train/decoder_objective", float(th.stack(objectives).mean()))
+        return float(th.stack(objectives).mean())
 
     def dump_logs(self) -> None:
         """Write the rollout, planner and time statistics to the logger."""

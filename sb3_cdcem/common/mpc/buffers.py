@@ -102,6 +102,46 @@ class CostReplayBuffer(ReplayBuffer):
         self.costs[self.pos] = costs
         super().add(obs, next_obs, action, reward, done, infos)
 
+    def extend(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        cost: np.ndarray,
+        timeout: np.ndarray,
+    ) -> None:
+        """Store ``R`` VecEnv steps at once, as ``R`` calls of :meth:`add` would (checked by the caller).
+
+        When ``R`` exceeds the capacity only the last ``buffer_size`` steps stay, as with :meth:`add`.
+
+        :param obs: observations ``R x n_envs x O``
+        :param next_obs: next observations ``R x n_envs x O``
+        :param action: actions ``R x n_envs x A``
+        :param reward: rewards ``R x n_envs``
+        :param done: dones ``R x n_envs`` (terminated or truncated)
+        :param cost: costs ``R x n_envs``
+        :param timeout: time-limit truncations ``R x n_envs`` (what :meth:`add` reads from
+            ``info["TimeLimit.truncated"]``)
+        """
+        rows = int(obs.shape[0])
+        if rows == 0:
+            return
+        keep = min(rows, self.buffer_size)
+        first = rows - keep  # rows that a full pass of the ring would overwrite anyway
+        idx = (self.pos + first + np.arange(keep)) % self.buffer_size
+        self.observations[idx] = obs[first:].reshape((keep, self.n_envs, *self.obs_shape))
+        self.next_observations[idx] = next_obs[first:].reshape((keep, self.n_envs, *self.obs_shape))
+        self.actions[idx] = action[first:].reshape((keep, self.n_envs, self.action_dim))
+        self.rewards[idx] = reward[first:]
+        self.dones[idx] = done[first:]
+        self.costs[idx] = cost[first:]
+        if self.handle_timeout_termination:
+            self.timeouts[idx] = timeout[first:]
+        self.full = self.full or self.pos + rows >= self.buffer_size
+        self.pos = (self.pos + rows) % self.buffer_size
+
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> CostReplayBufferSamples:  # type: ignore[override]
         """Sample transitions uniformly (with their costs).
 
