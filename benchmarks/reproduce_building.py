@@ -15,7 +15,9 @@ Training (Chicago TMY3):
   every step, as ``learning_starts`` would). Why the default: the planner holds its set-points over its 4-hour
   horizon anywhere in +-3 K; noise held for an hour shows the models the zones' and the mass's response to such
   offsets around the schedule the building is run on, where uniform per-step noise averages out in the mass.
-  The models are then fitted once on the seed data (``model.train()``).
+  The seed data is logged data for the agent: it is stored with ``MPCCEM.add_transitions`` (the env's
+  ``info["cost"]``, each episode's last step a time-limit truncation), and the models are then fitted once on it
+  with ``fit_models`` (an update of ``learn``: the models, and the decoder of MPC-CDCEM).
 * **Planning**: ``--plan-weeks`` weeks (default 1) of random May-September weeks, as ``learn`` does (the planner acts
   from the first step; the models are refitted every simulated day on all the data).
 * CPO: ``--cpo-steps`` environment steps (default 50,400: 50 weeks) with the rl-zoo settings.
@@ -79,7 +81,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-from stable_baselines3.common.logger import Logger
 
 import sb3_cdcem.envs  # noqa: F401  (registers the env ids)
 from sb3_cdcem import CPO, MPCCDCEM, MPCCEM
@@ -307,13 +308,14 @@ def seed_noise(policy: str, n_steps: int, low: np.ndarray, high: np.ndarray, rng
 def collect_seed_data(agent: MPCCEM, experiment: str, seed_days: int, policy: str, seed: int) -> dict[str, float]:
     """Fill the agent's replay buffer with the seed data of Chicago from 1 May (``seed_periods``), week by week.
 
-    The transitions go in as ``learn`` stores them (``replay_buffer.add`` with ``info["cost"]`` of the experiment's
-    env, the end of each episode a time-limit truncation).
+    Each episode is run in its own env (``reset(options={"start": ...})``, its length that of the period) and
+    stored with ``agent.add_transitions``: the transitions with ``info["cost"]`` of the experiment's env, the end
+    of each episode a time-limit truncation. They do not count into ``agent.num_timesteps``.
 
     :param agent: an MPC agent (its buffer is filled in place)
     :param experiment: ``"comfort"`` or ``"chiller"`` (which cost the buffer stores)
     :param seed_days: days of seed data
-    :param policy: ``"nsu-noise"`` or ``"random"`` (see :func:`seed_actions`)
+    :param policy: ``"nsu-noise"`` or ``"random"`` (see :func:`seed_noise`)
     :param seed: seed of the noise
     :return: ``steps``, ``cost`` (summed), ``seconds``
     """
@@ -327,26 +329,28 @@ def collect_seed_data(agent: MPCCEM, experiment: str, seed_days: int, policy: st
         obs, _ = env.reset(seed=seed if i == 0 else None, options={"start": (month, day)})
         n = n_days * STEPS_PER_DAY
         noise = seed_noise(policy, n, low, high, rng)
+        log: dict[str, list[Any]] = {k: [] for k in ("obs", "actions", "rewards", "costs", "next_obs", "ends",
+                                                     "terminated")}
         for t in range(n):  # the env is sequential; the noise was drawn at once
             action = np.clip(nsu.predict(obs)[0] + noise[t], low, high) if policy == "nsu-noise" else noise[t]
             action = action.astype(np.float32)
             next_obs, reward, terminated, truncated, info = env.step(action)
-            done = bool(terminated or truncated or t == n - 1)
-            info = {**info, "TimeLimit.truncated": done and not terminated}
-            agent.replay_buffer.add(obs[None], next_obs[None], action[None], np.array([reward]), np.array([done]),
-                                    [info])
-            cost += float(info["cost"])
+            for key, value in zip(log, (obs, action, reward, info["cost"], next_obs, terminated or truncated,
+                                        terminated)):
+                log[key].append(value)
             obs = next_obs
-        steps += n
+        ends, terminated_at = np.array(log.pop("ends")), np.array(log.pop("terminated"))
+        ends[-1] = True  # the period's last step ends the episode (a time limit when it is no termination)
+        steps += agent.add_transitions(**{k: np.asarray(v) for k, v in log.items()}, dones=ends,
+                                       truncated=ends & ~terminated_at)
+        cost += float(np.sum(np.asarray(log["costs"], dtype=np.float64)))
     return {"steps": steps, "cost": cost, "seconds": time.perf_counter() - start}
 
 
 def fit_models(agent: MPCCEM) -> float:
     """Fit the agent's models (and decoder) once on its buffer, as an update of ``learn`` does; returns seconds."""
     start = time.perf_counter()
-    if not getattr(agent, "_custom_logger", False):
-        agent.set_logger(Logger(None, []))  # train() records its losses; learn keeps this logger
-    agent.train()
+    agent.fit_models(decoder=agent.policy.has_decoder)
     return time.perf_counter() - start
 
 

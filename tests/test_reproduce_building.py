@@ -203,7 +203,7 @@ def test_train_mpc_keeps_the_seed_data_and_plans_after_it(rb: ModuleType) -> Non
     agent, timings = rb.train_mpc("MPC-CEM", "comfort", s, seed=0)
     buf = agent.replay_buffer
     assert buf.size() == 144 + 48 and timings["seed_steps"] == 144
-    assert agent.num_timesteps == 48 and agent._n_updates == 2  # learn's two refits (learn restarts the counter)
+    assert agent.num_timesteps == 48 and agent._n_updates == 3  # the first fit and learn's two refits
     env = gym.make("SafeBuildingComfort-v0", episode_days=7)
     first, _ = env.reset(seed=0, options={"start": (5, 1)})
     np.testing.assert_allclose(buf.observations[0, 0], first)  # the seed data is still there, first
