@@ -218,6 +218,13 @@ def test_collect_seed_data_in_another_env_leaves_the_models_env_as_it_was() -> N
         model.collect_seed_data(_controller, 5, env=DummyVecEnv([_env, _env]))
 
 
+def test_collect_seed_data_steps_every_env_of_a_vec_env() -> None:
+    model = MPCCEM("MlpPolicy", DummyVecEnv([_env, _env]), seed=0, **TINY)
+    stats = model.collect_seed_data(_controller, 5)  # rounded up to whole VecEnv steps
+    assert stats["steps"] == 6 == model.num_timesteps and model.replay_buffer.size() == 3
+    assert not np.array_equal(model.replay_buffer.observations[:3, 0], model.replay_buffer.observations[:3, 1])
+
+
 def test_collect_seed_data_refuses_bad_controllers_and_settings() -> None:
     model = MPCCEM("MlpPolicy", _env(), seed=0, **TINY)
     with pytest.raises(ValueError, match="controller must have SB3's predict"):

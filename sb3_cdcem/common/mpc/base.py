@@ -693,7 +693,8 @@ class BaseMPC(BaseAlgorithm):
         :param n_steps: transitions to collect (over all envs; rounded up to a multiple of ``n_envs``)
         :param env: ``None``: the model's env (the episode in progress goes on, or it is reset when there is
             none); else another env with the same spaces and ``n_envs`` (wrapped as the model wraps its env,
-            reset first; the model's env and its episode are left as they were)
+            reset first, with the VecEnv's seed if one was set by ``VecEnv.seed``: seed it for a reproducible
+            collection; the model's env and its episode are left as they were)
         :param reset_options: reset the env first with these options (``VecEnv.set_options``: every env gets them
             for this reset; later automatic resets get none)
         :param deterministic: passed to ``controller.predict``
