@@ -47,7 +47,7 @@ import platform
 import subprocess
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -226,6 +226,12 @@ def render(results: dict[str, Any], meta: dict[str, Any], chosen: str | None, wh
     return "\n".join(lines) + "\n"
 
 
+def _report(task: str, name: str, seed: int, record: dict[str, Any], reused: bool) -> None:
+    print(f"# {task} {name} seed {seed}: violations {record['violations']}, final return "
+          f"{record['final_return']:.2f}, final cost {record['final_cost']:.2f}, "
+          f"{record['seconds_per_step']:.3f} s/step{' (reused)' if reused else ''}", flush=True)
+
+
 def run_key(spec: dict[str, Any], task_cfg: dict[str, Any]) -> str:
     """The settings of one run as a canonical string: a journal record is reused only for the same settings."""
     return json.dumps({"spec": spec, "task": task_cfg}, sort_keys=True, default=str)
@@ -291,21 +297,22 @@ def main() -> None:
     results: dict[str, Any] = {t: {"agents": {n: [] for n in names}, "settings": cfgs[t]} for t in tasks}
     os.environ.setdefault("OMP_NUM_THREADS", "1")  # each worker also calls torch.set_num_threads(1)
     with ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {job: pool.submit(run_one, job[0], job[1], specs[job[1]], cfgs[job[0]], job[2])
+        for job, record in done.items():
+            if job in jobs:
+                _report(*job, record, reused=True)
+        futures = {pool.submit(run_one, job[0], job[1], specs[job[1]], cfgs[job[0]], job[2]): job
                    for job in jobs if job not in done}
+        finished: dict[tuple[str, str, int], dict[str, Any]] = {}
+        for future in as_completed(futures):  # journal each run as soon as it finishes, whatever the order
+            task, name, seed = futures[future]
+            finished[(task, name, seed)] = record = future.result()
+            with open(journal, "a") as handle:
+                handle.write(json.dumps({"task": task, "agent": name, "seed": seed,
+                                         "settings": run_key(specs[name], cfgs[task]), "record": record}) + "\n")
+            _report(task, name, seed, record, reused=False)
         for (task, name, seed) in jobs:
-            if (task, name, seed) in done:
-                record = done[(task, name, seed)]
-            else:
-                record = futures[(task, name, seed)].result()
-                with open(journal, "a") as handle:
-                    handle.write(json.dumps({"task": task, "agent": name, "seed": seed,
-                                             "settings": run_key(specs[name], cfgs[task]), "record": record}) + "\n")
+            record = done[(task, name, seed)] if (task, name, seed) in done else finished[(task, name, seed)]
             results[task]["agents"][name].append(record)
-            print(f"# {task} {name} seed {seed}: violations {record['violations']}, final return "
-                  f"{record['final_return']:.2f}, final cost {record['final_cost']:.2f}, "
-                  f"{record['seconds_per_step']:.3f} s/step{' (reused)' if (task, name, seed) in done else ''}",
-                  flush=True)
     wall = time.perf_counter() - start
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
