@@ -137,10 +137,10 @@ def test_mpc_cem_defaults_differ_from_mpc_cdcem_only_where_documented() -> None:
     cdcem, cem = _defaults(MPCCDCEM), _defaults(MPCCEM)
     assert set(cdcem) == set(cem)
     differ = {key for key in cdcem if cdcem[key] != cem[key]}
-    assert differ == {"kappa", "constraint_mode", "latent_horizon"}
+    assert differ == {"constraint_mode", "cost_aggregation", "kappa", "latent_horizon", "n_elites", "n_samples"}
     assert (cem["kappa"], cem["constraint_mode"], cem["latent_horizon"]) == (None, "none", None)
     config = CEMConfig()
-    for key in set(PLANNER_KEYS) - {"kappa", "constraint_mode"}:
+    for key in set(PLANNER_KEYS) - {"constraint_mode", "kappa", "n_elites", "n_samples"}:
         assert cem[key] == getattr(config, key), key
 
 

@@ -140,7 +140,7 @@ class MPCCEM(BaseMPC):
         cost_aggregation: CostAggregation = "mean",
         cost_quantile: float = 0.9,
         cost_std_weight: float = 1.0,
-        feasibility_opinion: FeasibilityOpinion = "paper",
+        feasibility_opinion: FeasibilityOpinion = "ranked",
         feasibility_margin: float = 1.0,
         gamma: float = 0.99,
         buffer_size: int = 1_000_000,

@@ -94,14 +94,14 @@ class CEMConfig:
     :param min_std: lower bound on the std after each refit (0 lets it collapse)
     """
 
-    n_samples: int = 500
-    n_elites: int = 50
+    n_samples: int = 100
+    n_elites: int = 10
     n_iterations: int = 5
     kappa: float | None = 1.0
     alpha: float = 0.3
     constraint_mode: ConstraintMode = "soft"
     cost_threshold: float = 0.1
-    feasibility_opinion: FeasibilityOpinion = "paper"
+    feasibility_opinion: FeasibilityOpinion = "ranked"
     feasibility_margin: float = 1.0
     normalize: bool = True
     momentum: float = 0.1
