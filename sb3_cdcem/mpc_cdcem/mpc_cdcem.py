@@ -42,8 +42,12 @@ class MPCCDCEM(BaseMPC):
       Dynamics Models" (the probabilistic ensemble and trajectory sampling).
 
     The planner's defaults (``n_samples``, ``n_elites``, ``n_iterations``, ``kappa``, ``alpha``,
-    ``constraint_mode``, ``cost_threshold``, ``momentum``) are those of
-    :class:`~sb3_cdcem.common.planning.cem.CEMConfig`. Every setting is checked here, before any env step.
+    ``constraint_mode``, ``cost_threshold``, ``feasibility_opinion``, ``momentum``) are those of
+    :class:`~sb3_cdcem.common.planning.cem.CEMConfig`. Beyond the paper, the defaults rank feasible samples by
+    return (``feasibility_opinion="ranked"``), judge feasibility on the 0.9-quantile of the particles' planned
+    costs (``cost_aggregation="quantile"``) and plan with DCEM's 100 samples / 10 elites, as chosen on two
+    non-paper tasks by a rule fixed in advance (``docs/algorithms/planner_options.md``); the paper's pool is
+    ``feasibility_opinion="paper", cost_aggregation="mean"``. Every setting is checked here, before any env step.
 
     :param policy: ``"MlpPolicy"`` (or the policy class)
     :param env: the environment (gymnasium env, VecEnv or registered id); it must give ``info["cost"]``
