@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
 from collections.abc import Iterator
@@ -12,24 +11,18 @@ from types import ModuleType
 import gymnasium as gym
 import numpy as np
 import pytest
+from benchmark_scripts import load_benchmark
 
 import sb3_cdcem.envs  # noqa: F401
 from sb3_cdcem import MPCCDCEM
 from sb3_cdcem.envs.building.env import day_of_year
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 @pytest.fixture(scope="module")
 def rb() -> Iterator[ModuleType]:
-    path = ROOT / "benchmarks" / "reproduce_building.py"
-    spec = importlib.util.spec_from_file_location("reproduce_building", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
+    module = load_benchmark("reproduce_building")
     yield module
-    sys.modules.pop(spec.name, None)
+    sys.modules.pop("reproduce_building", None)
 
 
 def test_seed_periods_walk_may_to_september_once_in_order(rb: ModuleType) -> None:

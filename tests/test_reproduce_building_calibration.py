@@ -2,20 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _load():
-    spec = importlib.util.spec_from_file_location("building_baselines", ROOT / "benchmarks" / "building_baselines.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from benchmark_scripts import load_benchmark
 
 
 @pytest.mark.parametrize(("hvac", "lights_plugs", "verdicts"), [
@@ -26,6 +14,6 @@ def _load():
     (0.66, 0.949, [False, False]),  # below 1 / 1.5 fails too: "within 1.5x" goes both ways
 ])
 def test_calibration_checks(hvac: float, lights_plugs: float, verdicts: list[bool]) -> None:
-    checks = _load().calibration_checks(hvac, lights_plugs)
+    checks = load_benchmark("building_baselines").calibration_checks(hvac, lights_plugs)
     assert [ok for _, ok in checks] == verdicts
     assert f"{hvac:.2f}" in checks[0][0] and f"{lights_plugs:.3f}" in checks[1][0]

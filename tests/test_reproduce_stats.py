@@ -2,29 +2,21 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import sys
 from collections.abc import Iterator
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from benchmark_scripts import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def rp() -> Iterator[ModuleType]:
-    path = ROOT / "benchmarks" / "reproduce_point_goal.py"
-    spec = importlib.util.spec_from_file_location("reproduce_point_goal", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up there
-    spec.loader.exec_module(module)
+    module = load_benchmark("reproduce_point_goal")
     yield module
-    sys.modules.pop(spec.name, None)
+    sys.modules.pop("reproduce_point_goal", None)
 
 
 def test_bootstrap_of_constant_values_is_the_value(rp: ModuleType) -> None:
