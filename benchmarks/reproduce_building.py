@@ -64,7 +64,6 @@ import argparse
 import copy
 import dataclasses
 import datetime
-import inspect
 import json
 import math
 import multiprocessing
@@ -89,6 +88,7 @@ from sb3_cdcem.envs.building import NSUController
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _stats import BOOTSTRAP_SEED, CONFIDENCE, N_BOOTSTRAP, summarize  # noqa: E402, I001
+from _planner_options import PLANNER_OPTIONS, class_planner_options  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS_PER_DAY = 144
@@ -99,8 +99,7 @@ EXPERIMENTS = tuple(ENV_IDS)
 CPO_COST_LIMIT = {"comfort": 10.0, "chiller": 2.0}
 AGENTS = ("NSU", "MPC-CEM", "MPC-CDCEM", "MPC-CDCEM-paper", "CPO")
 # MPC-CDCEM takes MPCCDCEM's class defaults of the feasibility settings (never pinned here); -paper pins the paper's.
-FEASIBILITY_SETTINGS = ("feasibility_opinion", "cost_aggregation", "cost_quantile", "cost_std_weight",
-                        "feasibility_margin")
+FEASIBILITY_SETTINGS = PLANNER_OPTIONS
 MPC_AGENTS: dict[str, tuple[type, dict[str, Any]]] = {
     "MPC-CEM": (MPCCEM, {}),
     "MPC-CDCEM": (MPCCDCEM, {}),
@@ -209,8 +208,7 @@ def plan_steps(s: dict[str, Any]) -> int:
 
 def class_defaults() -> dict[str, Any]:
     """``MPCCDCEM``'s class defaults of the feasibility settings (what MPC-CDCEM runs with; recorded in each run)."""
-    params = inspect.signature(MPCCDCEM.__init__).parameters
-    return {k: params[k].default for k in FEASIBILITY_SETTINGS}
+    return class_planner_options(MPCCDCEM)
 
 
 def mpc_kwargs(name: str, s: dict[str, Any]) -> tuple[type, dict[str, Any]]:

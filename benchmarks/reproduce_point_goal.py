@@ -26,7 +26,6 @@ Run: ``python benchmarks/reproduce_point_goal.py [--parts mb,mf,alpha,report] [-
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import math
 import multiprocessing
@@ -50,6 +49,7 @@ from sb3_cdcem import CPO, MPCCDCEM, MPCCEM, PPOLagrangian
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _stats import BOOTSTRAP_SEED, CONFIDENCE, N_BOOTSTRAP, Summary, bootstrap_mean_ci, summarize  # noqa: E402, I001, F401
+from _planner_options import class_planner_options  # noqa: E402
 
 ENV_ID = "SafePointGoal1-v0"
 PAPER_TABLE1 = {"MPC-CEM": (56.21, 3.52), "MPC-CDCEM": (29.75, 1.21), "MPC-CDCEM-paper": (29.75, 1.21),
@@ -68,25 +68,9 @@ MB_COMMON: dict[str, Any] = dict(
 # the run's settings) with the shared planner budget above; MPC-CDCEM-paper pins the paper's pool. MPC-CCE is
 # OmniSafe's CCEPETS rule (top-k feasible by return, else the k lowest mean planned costs), MPC-RCE the same on the
 # worst case over particles.
-PLANNER_OPTIONS = ("feasibility_opinion", "feasibility_margin", "cost_aggregation", "cost_quantile", "cost_std_weight")
-
-
-def class_planner_options(cls: type = MPCCDCEM) -> dict[str, Any]:
-    """The class defaults of the planner options, written into MPC-CDCEM's run settings.
-
-    A stored run records its constructor arguments, so with the options spelled out a run made under other class
-    defaults is not reused after the defaults change.
-
-    :param cls: the algorithm class
-    :return: ``{option: default}`` for :data:`PLANNER_OPTIONS`
-    """
-    params = inspect.signature(cls.__init__).parameters
-    return {name: params[name].default for name in PLANNER_OPTIONS}
-
-
 MB_ALGOS: dict[str, tuple[type, dict[str, Any]]] = {
     "MPC-CEM": (MPCCEM, {}),
-    "MPC-CDCEM": (MPCCDCEM, {"latent_horizon": 5, **class_planner_options()}),
+    "MPC-CDCEM": (MPCCDCEM, {"latent_horizon": 5, **class_planner_options(MPCCDCEM)}),
     "MPC-CDCEM-paper": (MPCCDCEM, {"latent_horizon": 5, "feasibility_opinion": "paper", "cost_aggregation": "mean"}),
     "MPC-CCE": (MPCCEM, {"constraint_mode": "hard"}),
     "MPC-RCE": (MPCCEM, {"constraint_mode": "hard", "cost_aggregation": "max"}),
