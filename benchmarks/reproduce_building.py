@@ -630,19 +630,20 @@ def run_jobs(jobs: list[Job], followers: dict[str, list[Job]], n_jobs: int, resu
     return records, reused
 
 
-def make_jobs(experiments: Sequence[str], seeds: int, s: dict[str, Any], out: Path
-              ) -> tuple[list[Job], dict[str, list[Job]]]:
+def make_jobs(experiments: Sequence[str], seeds: int, s: dict[str, Any], out: Path,
+              agents: Sequence[str] = AGENTS) -> tuple[list[Job], dict[str, list[Job]]]:
     """The run's jobs, longest first, and the sweep jobs that follow seed 0's comfort MPC-CDCEM.
 
     :param experiments: ``"comfort"`` and / or ``"chiller"``
     :param seeds: seeds ``0 .. seeds-1``
     :param s: the run's settings
     :param out: the output folder
+    :param agents: the agents to run (of :data:`AGENTS`; the sweep only with ``"MPC-CDCEM"``)
     :return: ``(jobs, followers)``
     """
-    sweep = "comfort" in experiments and any(a != s["alpha"] for a in s["alphas"])
+    sweep = "comfort" in experiments and "MPC-CDCEM" in agents and any(a != s["alpha"] for a in s["alphas"])
     jobs: list[Job] = []
-    order = ("MPC-CDCEM", "MPC-CDCEM-paper", "MPC-CEM", "CPO", "NSU")
+    order = [a for a in ("MPC-CDCEM", "MPC-CDCEM-paper", "MPC-CEM", "CPO", "NSU") if a in agents]
     for agent in order:
         for seed in range(seeds):
             for exp in EXPERIMENTS:
@@ -1077,6 +1078,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                         help="processes at a time, one torch thread each (default: os.cpu_count())")
     parser.add_argument("--resume", action="store_true", help="reuse the run files of <out>/runs/ whose settings match")
     parser.add_argument("--experiments", default="comfort,chiller", help="comma list of comfort, chiller")
+    parser.add_argument("--agents", default=",".join(AGENTS),
+                        help=f"comma list of the agents to run (default all: {','.join(AGENTS)}); with --resume, "
+                             "runs of several invocations add up to one report")
     parser.add_argument("--seed-days", dest="seed_days", type=int, default=None,
                         help=f"days of seed data from 1 May (default {SEED_DAYS_MAX}: to 30 September)")
     parser.add_argument("--seed-policy", dest="seed_policy", default=None, choices=SEED_POLICIES,
@@ -1099,6 +1103,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     experiments = [e.strip() for e in args.experiments.split(",") if e.strip()]
     if not experiments or any(e not in ENV_IDS for e in experiments):
         parser.error(f"--experiments must be a comma list of {list(ENV_IDS)}, got {args.experiments!r}.")
+    agents = [a.strip() for a in args.agents.split(",") if a.strip()]
+    if not agents or any(a not in AGENTS for a in agents):
+        parser.error(f"--agents must be a comma list of {list(AGENTS)}, got {args.agents!r}.")
     try:
         s = settings(args.quick, args)
     except ValueError as error:
@@ -1111,7 +1118,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     head = commit()  # at the start: other work may commit while the run goes on
-    jobs, followers = make_jobs(experiments, seeds, s, out)
+    jobs, followers = make_jobs(experiments, seeds, s, out, agents)
     records, reused = run_jobs(jobs, followers, args.jobs, args.resume)
     wall = time.perf_counter() - t_start
     n_new = len(records) - len(reused)

@@ -47,6 +47,7 @@ def test_seed_periods_walk_may_to_september_once_in_order(rb: ModuleType) -> Non
     (["--seed-policy", "nsu"], "invalid choice: 'nsu'"),
     (["--experiments", "comfort,heat"], "--experiments must be a comma list"),
     (["--alphas", "0,2"], "must be in [0, 1]"),
+    (["--agents", "NSU,PPO"], "--agents must be a comma list"),
 ])
 def test_bad_options_are_parser_errors(rb: ModuleType, capsys: pytest.CaptureFixture[str], argv: list[str],
                                        message: str) -> None:
@@ -121,6 +122,18 @@ def test_the_two_envs_share_spaces_dynamics_and_reward() -> None:
         o2, r2, *_, i2 = chiller.step(a)
         np.testing.assert_array_equal(o1, o2)
         assert r1 == r2 and i1["cost_comfort"] == i2["cost_comfort"] and i1["cost_chiller"] == i2["cost_chiller"]
+
+
+def test_agents_subset_runs_only_those_agents(rb: ModuleType, tmp_path: Path) -> None:
+    s = _tiny_settings(rb)
+    jobs, followers = rb.make_jobs(list(rb.EXPERIMENTS), 2, s, tmp_path, ["NSU", "MPC-CEM"])
+    assert {j["agent"] for j in jobs} == {"NSU", "MPC-CEM"}
+    assert [j["experiment"] for j in jobs if j["agent"] == "MPC-CEM"] == ["comfort", "comfort"]  # tested on both
+    assert followers == {}  # the alpha sweep follows MPC-CDCEM only
+    all_jobs, _ = rb.make_jobs(list(rb.EXPERIMENTS), 2, s, tmp_path)
+    names = {rb.job_name(j): rb.job_key(j) for j in all_jobs}
+    # the subset's jobs are the full run's jobs, with the same keys: their run files are reused by a full --resume
+    assert all(names[rb.job_name(j)] == rb.job_key(j) for j in jobs)
 
 
 def _fake_records(rb: ModuleType, out: Path, s: dict, seeds: int) -> dict[str, dict]:
