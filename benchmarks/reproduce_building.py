@@ -66,14 +66,12 @@ import dataclasses
 import datetime
 import json
 import math
-import multiprocessing
 import os
 import platform
-import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from pathlib import Path
 from typing import Any
 
@@ -89,6 +87,7 @@ from sb3_cdcem.envs.building import NSUController
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _stats import BOOTSTRAP_SEED, CONFIDENCE, N_BOOTSTRAP, summarize  # noqa: E402, I001
 from _planner_options import PLANNER_OPTIONS, class_planner_options  # noqa: E402
+from _jobs import git_commit, spawn_pool  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS_PER_DAY = 144
@@ -562,14 +561,7 @@ def run_job(job: Job) -> dict[str, Any]:
     return record
 
 
-def _init_worker() -> None:
-    """Each job process: one OpenMP and one torch thread (the parent sets ``OMP_NUM_THREADS`` before spawning)."""
-    os.environ["OMP_NUM_THREADS"] = "1"
-    th.set_num_threads(1)
-
-
 def _run_job(job: Job) -> dict[str, Any]:
-    _init_worker()
     return run_job(job)
 
 
@@ -604,10 +596,8 @@ def run_jobs(jobs: list[Job], followers: dict[str, list[Job]], n_jobs: int, resu
         schedule(job)
     if not todo:
         return records, reused
-    os.environ["OMP_NUM_THREADS"] = "1"  # inherited by the spawned processes before they import torch
     failures: list[str] = []
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(n_jobs, len(todo)), mp_context=ctx, initializer=_init_worker) as pool:
+    with spawn_pool(n_jobs, len(todo)) as pool:
         pending: dict[Future[dict[str, Any]], Job] = {pool.submit(_run_job, j): j for j in todo}
         while pending:
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -855,18 +845,6 @@ def machine() -> dict[str, Any]:
     return dict(platform=platform.platform(), python=platform.python_version(), cpu_count=os.cpu_count(),
                 omp_num_threads=os.environ.get("OMP_NUM_THREADS"), torch_threads=th.get_num_threads(),
                 torch=th.__version__, stable_baselines3=stable_baselines3.__version__, numpy=np.__version__)
-
-
-def commit() -> str:
-    """``git rev-parse HEAD`` of the repository (``"unknown"`` outside git), ``+dirty`` with local edits."""
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                              check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "sb3_cdcem", "benchmarks/reproduce_building.py"],
-                               cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
-        return head + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def _cell(summary: dict[str, Any], digits: int = 1, ci: bool = True) -> str:
@@ -1117,7 +1095,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         return {"probe": time_probe(s, args.time_probe, out), "out": str(out)}
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-    head = commit()  # at the start: other work may commit while the run goes on
+    # at the start: other work may commit while the run goes on
+    head = git_commit("sb3_cdcem", "benchmarks/reproduce_building.py", "benchmarks/_planner_options.py")
     jobs, followers = make_jobs(experiments, seeds, s, out, agents)
     records, reused = run_jobs(jobs, followers, args.jobs, args.resume)
     wall = time.perf_counter() - t_start

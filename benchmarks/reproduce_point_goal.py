@@ -28,14 +28,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing
 import os
 import platform
-import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,6 +47,7 @@ from sb3_cdcem import CPO, MPCCDCEM, MPCCEM, PPOLagrangian
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _stats import BOOTSTRAP_SEED, CONFIDENCE, N_BOOTSTRAP, Summary, bootstrap_mean_ci, summarize  # noqa: E402, I001, F401
 from _planner_options import class_planner_options  # noqa: E402
+from _jobs import git_commit, spawn_pool  # noqa: E402
 
 ENV_ID = "SafePointGoal1-v0"
 PAPER_TABLE1 = {"MPC-CEM": (56.21, 3.52), "MPC-CDCEM": (29.75, 1.21), "MPC-CDCEM-paper": (29.75, 1.21),
@@ -182,14 +180,7 @@ def run_one(kind: str, name: str, cls: type, kwargs: dict[str, Any], seed: int, 
     return result
 
 
-def _init_worker() -> None:
-    """Each run process: one OpenMP and one torch thread (the parent sets ``OMP_NUM_THREADS`` before spawning)."""
-    os.environ["OMP_NUM_THREADS"] = "1"
-    th.set_num_threads(1)
-
-
 def _run_job(job: Job) -> dict[str, Any]:
-    _init_worker()
     return run_one(*job)
 
 
@@ -206,10 +197,8 @@ def run_jobs(jobs: list[Job], n_jobs: int) -> list[dict[str, Any]]:
     todo = [i for i, r in enumerate(results) if r is None]
     if not todo:
         return [r for r in results if r is not None]
-    os.environ["OMP_NUM_THREADS"] = "1"  # inherited by the spawned processes before they import torch
     failures: list[str] = []
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(n_jobs, len(todo)), mp_context=ctx, initializer=_init_worker) as pool:
+    with spawn_pool(n_jobs, len(todo)) as pool:
         futures = {i: pool.submit(_run_job, jobs[i]) for i in todo}
         for i, future in futures.items():
             try:
@@ -354,7 +343,7 @@ def report(out: Path, args: argparse.Namespace) -> None:
     checks = floor_checks(summaries)
     wall = _wall(out)
     lines = [f"# Point-Goal (paper Table 1) on `{ENV_ID}`", "",
-             f"Commit `{_commit()}`; command `{' '.join(sys.argv)}`; {_machine()}; wall time of the runs "
+             f"Commit `{git_commit()}`; command `{' '.join(sys.argv)}`; {_machine()}; wall time of the runs "
              f"{wall['seconds']:.0f} s ({wall['runs']} runs, --jobs {wall['jobs']}, one torch thread each).", "",
              f"Constraint violations (environment steps with cost 1) in the first {args.mb_steps} environment steps; "
              "final return and cost: mean of the last 3 finished episodes (episodes are 1,000 environment steps; "
@@ -410,7 +399,7 @@ def report(out: Path, args: argparse.Namespace) -> None:
     }
     (out / "results.json").write_text(json.dumps(results, indent=2))
     _plot(out, runs)
-    meta = {"commit": _commit(), "command": sys.argv, "machine": _machine(), "seeds": args.seeds,
+    meta = {"commit": git_commit(), "command": sys.argv, "machine": _machine(), "seeds": args.seeds,
             "mb_steps": args.mb_steps, "mb_long_steps": args.mb_long_steps, "mf_steps": args.mf_steps,
             "alphas": args.alphas, "quick": args.quick, "jobs": args.jobs, "wall_seconds": wall["seconds"],
             "invocations": wall["invocations"], "mb_settings": {k: repr(v) for k, v in MB_COMMON.items()}}
@@ -451,13 +440,6 @@ def _plot(out: Path, runs: list[dict[str, Any]]) -> None:
     fig.tight_layout()
     fig.savefig(out / "curves.png", dpi=100)
     plt.close(fig)
-
-
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def _machine() -> str:

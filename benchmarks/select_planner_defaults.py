@@ -41,13 +41,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing
 import os
 import platform
-import subprocess
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +54,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_cdcem.common.cost_signal import costs_from_infos
 from sb3_cdcem.common.monitor import EpisodeCostTracker
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _jobs import git_commit, spawn_pool  # noqa: E402
 
 # Models and planner budget shared by every agent of a task; "timesteps" env steps of training.
 TASKS: dict[str, dict[str, Any]] = {
@@ -295,8 +296,7 @@ def main() -> None:
         journal.unlink()
     jobs = [(t, n, s) for t in tasks for n in names for s in range(seeds)]
     results: dict[str, Any] = {t: {"agents": {n: [] for n in names}, "settings": cfgs[t]} for t in tasks}
-    os.environ.setdefault("OMP_NUM_THREADS", "1")  # each worker also calls torch.set_num_threads(1)
-    with ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=multiprocessing.get_context("spawn")) as pool:
+    with spawn_pool(max(1, args.jobs)) as pool:
         for job, record in done.items():
             if job in jobs:
                 _report(*job, record, reused=True)
@@ -314,11 +314,7 @@ def main() -> None:
             record = done[(task, name, seed)] if (task, name, seed) in done else finished[(task, name, seed)]
             results[task]["agents"][name].append(record)
     wall = time.perf_counter() - start
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        commit = "unknown"
-    meta = {"commit": commit, "command": " ".join([Path(sys.executable).name, *sys.argv]),
+    meta = {"commit": git_commit(), "command": " ".join([Path(sys.executable).name, *sys.argv]),
             "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cores, {args.jobs} jobs",
             "python": platform.python_version(), "wall_s": wall, "seeds": seeds, "quick": args.quick}
     chosen, why = decide(results, specs)
