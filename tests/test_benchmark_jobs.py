@@ -9,7 +9,6 @@ from pathlib import Path
 
 import pytest
 import torch as th
-
 from benchmark_scripts import ROOT, load_benchmark
 
 sys.path.insert(0, str(ROOT / "benchmarks"))  # where the spawned workers find ``_jobs`` (the scripts do the same)
