@@ -33,10 +33,11 @@ experiment's MPC-CEM *is* the chiller experiment's: its job tests the one traine
 
 Every (experiment, agent, seed) training + test is its own spawned process (``--jobs`` at a time, default
 ``os.cpu_count()``, one torch / OpenMP thread each); each writes ``<out>/runs/<exp>_<agent>_<seed>.json`` and its test
-traces ``<out>/traces/*.npz``; ``--resume`` reuses the run files whose settings match. The Figure 9 alpha sweep
-re-plans the test with seed 0's trained comfort MPC-CDCEM (saved to ``<out>/models/``) for each ``--alphas`` value,
-one process per alpha. Outputs: ``results.json`` (``{"comfort": {"agents": {name: [one record per seed]}},
-"chiller": {...}, ...}``), ``results.md`` (mean +- SD over seeds, a 95 % bootstrap interval of the mean for the
+traces ``<out>/traces/*.npz``; ``--resume`` reuses the run files whose settings match, and ``--report-only`` writes
+the report from them without training anything (the jobs with no stored run are listed and left out). The Figure 9
+alpha sweep re-plans the test with seed 0's trained comfort MPC-CDCEM (saved to ``<out>/models/``) for each
+``--alphas`` value, one process per alpha. Outputs: ``results.json`` (``{"comfort": {"agents": {name: [one record per
+seed]}}, "chiller": {...}, ...}``), ``results.md`` (mean +- SD over seeds, a 95 % bootstrap interval of the mean for the
 energy saved and the violations, the paper's numbers, the floors with PASS / FAIL), ``fig7_comfort_weekday.png``,
 ``fig8_chiller_weekday.png`` (seed 0), ``fig9_alpha_sweep.png`` and ``meta.json`` (commit, command, machine,
 settings, the whole run's wall time and each job's).
@@ -565,14 +566,16 @@ def _run_job(job: Job) -> dict[str, Any]:
     return run_job(job)
 
 
-def run_jobs(jobs: list[Job], followers: dict[str, list[Job]], n_jobs: int, resume: bool
-             ) -> tuple[dict[str, dict[str, Any]], list[str]]:
+def run_jobs(jobs: list[Job], followers: dict[str, list[Job]], n_jobs: int, resume: bool,
+             missing: list[str] | None = None) -> tuple[dict[str, dict[str, Any]], list[str]]:
     """Run each job in its own spawned process, ``n_jobs`` at a time; a job's followers start when it has finished.
 
     :param jobs: the jobs (longest first)
     :param followers: jobs to start once the job of that name has finished (the alpha sweep after its model)
     :param n_jobs: processes at a time, ``>= 1``
     :param resume: reuse stored runs whose settings match (:func:`cached`)
+    :param missing: when given, run nothing: the stored runs are reused (``resume`` is implied) and the names of
+        the jobs with no matching stored run are appended to this list (``--report-only``)
     :return: the records by job name, and the names of the reused ones
     :raises RuntimeError: when a job failed (after the others ran; their runs are stored)
     """
@@ -581,11 +584,15 @@ def run_jobs(jobs: list[Job], followers: dict[str, list[Job]], n_jobs: int, resu
     records: dict[str, dict[str, Any]] = {}
     reused: list[str] = []
     todo: list[Job] = []
+    resume = resume or missing is not None
 
     def schedule(job: Job) -> None:
         run = cached(job) if resume else None
         if run is None:
-            todo.append(job)
+            if missing is not None:
+                missing.append(job_name(job))
+            else:
+                todo.append(job)
             return
         records[job_name(job)] = run
         reused.append(job_name(job))
@@ -870,6 +877,8 @@ def write_markdown(out: Path, meta: dict[str, Any], results: dict[str, Any]) -> 
         f"{meta['wall_s'] / 60:.1f} min ({meta['new_runs']} jobs run, {meta['reused_runs']} reused); sum of the "
         f"jobs' times {sum(j['seconds'] for j in meta['jobs_s'].values()) / 60:.1f} min",
         f"- Mode: {'QUICK (smoke test, tiny budgets: numbers mean nothing)' if meta['quick'] else 'full'}",
+        *([f"- Not run (no stored run; left out of the tables): {', '.join(meta['missing_runs'])}"]
+          if meta.get("missing_runs") else []),
         f"- Training (Chicago TMY3). MPC agents: {s['seed_days']} days of seed data from 1 May, week by week in order "
         f"({seed_text}), one model fit on it, then {plan_steps(s):,} planned steps ({s['plan_weeks']:.3g} weeks) on "
         f"random May-September weeks (models refitted every {s['mpc']['update_interval']} steps). "
@@ -1055,6 +1064,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                         help="processes at a time, one torch thread each (default: os.cpu_count())")
     parser.add_argument("--resume", action="store_true", help="reuse the run files of <out>/runs/ whose settings match")
+    parser.add_argument("--report-only", dest="report_only", action="store_true",
+                        help="train nothing: write the report from the run files of <out>/runs/ whose settings "
+                             "match, and list the jobs that have none")
     parser.add_argument("--experiments", default="comfort,chiller", help="comma list of comfort, chiller")
     parser.add_argument("--agents", default=",".join(AGENTS),
                         help=f"comma list of the agents to run (default all: {','.join(AGENTS)}); with --resume, "
@@ -1098,11 +1110,15 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     # at the start: other work may commit while the run goes on
     head = git_commit("sb3_cdcem", "benchmarks/reproduce_building.py", "benchmarks/_planner_options.py")
     jobs, followers = make_jobs(experiments, seeds, s, out, agents)
-    records, reused = run_jobs(jobs, followers, args.jobs, args.resume)
+    missing: list[str] | None = [] if args.report_only else None
+    records, reused = run_jobs(jobs, followers, args.jobs, args.resume, missing)
+    if missing:
+        print(f"# --report-only: no stored run for {', '.join(missing)}; the report leaves them out", flush=True)
     wall = time.perf_counter() - t_start
     n_new = len(records) - len(reused)
     inv_path = out / "invocations.json"
-    invocations = json.loads(inv_path.read_text()) if args.resume and inv_path.exists() else []
+    invocations = (json.loads(inv_path.read_text()) if (args.resume or args.report_only) and inv_path.exists()
+                   else [])
     invocations.append({"runs": n_new, "reused": len(reused), "jobs": args.jobs, "wall_s": wall,
                         "command": sys.argv if argv is None else list(argv)})
     inv_path.write_text(json.dumps(invocations, indent=2))
@@ -1110,7 +1126,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     meta = dict(commit=head, seeds=list(range(seeds)), jobs=args.jobs, resume=args.resume,
                 command=" ".join([Path(sys.argv[0]).name] + list(sys.argv[1:] if argv is None else argv)),
                 machine=machine(), quick=args.quick, settings=copy.deepcopy(s), class_defaults=class_defaults(),
-                wall_s=wall, new_runs=n_new, reused_runs=len(reused), invocations=invocations,
+                wall_s=wall, new_runs=n_new, reused_runs=len(reused), missing_runs=missing or [],
+                invocations=invocations,
                 jobs_s={name: {"seconds": round(r["seconds"], 1), "reused": name in reused,
                                "timings": r["timings"]} for name, r in sorted(records.items())},
                 date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))

@@ -203,6 +203,20 @@ def test_resume_reuses_matching_run_files_without_a_process(rb: ModuleType, tmp_
     assert rb.cached(job) is None  # a missing trace: rerun
 
 
+def test_report_only_reuses_the_stored_runs_and_lists_the_missing_ones(rb: ModuleType, tmp_path: Path) -> None:
+    s = _tiny_settings(rb)
+    records = _fake_records(rb, tmp_path, s, seeds=1)
+    (tmp_path / "runs" / "chiller_CPO_0.json").unlink()
+    jobs, followers = rb.make_jobs(list(rb.EXPERIMENTS), 1, s, tmp_path)
+    missing: list[str] = []
+    # resume=False: --report-only implies it; a job to run would need a process, and this one has none to run
+    got, reused = rb.run_jobs(jobs, followers, n_jobs=1, resume=False, missing=missing)
+    assert missing == ["chiller_CPO_0"]
+    assert set(got) == set(reused) == set(records) - {"chiller_CPO_0"}
+    results = rb.build_results(got, list(rb.EXPERIMENTS), 1, s["alphas"], s["alpha"])
+    assert "CPO" in results["comfort"]["agents"] and "CPO" not in results["chiller"]["agents"]
+
+
 def test_train_mpc_keeps_the_seed_data_and_plans_after_it(rb: ModuleType) -> None:
     s = _tiny_settings(rb, seed_days=1, plan_weeks=48 / 1008)
     s["mpc"] = {**s["mpc"], "update_interval": 24}
