@@ -34,7 +34,8 @@ experiment's MPC-CEM *is* the chiller experiment's: its job tests the one traine
 Every (experiment, agent, seed) training + test is its own spawned process (``--jobs`` at a time, default
 ``os.cpu_count()``, one torch / OpenMP thread each); each writes ``<out>/runs/<exp>_<agent>_<seed>.json`` and its test
 traces ``<out>/traces/*.npz``; ``--resume`` reuses the run files whose settings match, and ``--report-only`` writes
-the report from them without training anything (the jobs with no stored run are listed and left out). The Figure 9
+the report from them without training anything (their traces are not needed; the jobs with no stored run are listed
+and left out). The Figure 9
 alpha sweep re-plans the test with seed 0's trained comfort MPC-CDCEM (saved to ``<out>/models/``) for each
 ``--alphas`` value, one process per alpha. Outputs: ``results.json`` (``{"comfort": {"agents": {name: [one record per
 seed]}}, "chiller": {...}, ...}``), ``results.md`` (mean +- SD over seeds, a 95 % bootstrap interval of the mean for the
@@ -482,8 +483,13 @@ def _model_path(out: str | Path) -> Path:
     return Path(out) / "models" / "comfort_MPC-CDCEM_0.zip"
 
 
-def cached(job: Job) -> dict[str, Any] | None:
-    """The stored run of this job when its settings match and its files are there, else ``None``."""
+def cached(job: Job, require_files: bool = True) -> dict[str, Any] | None:
+    """The stored run of this job when its settings match and its files are there, else ``None``.
+
+    :param job: see :data:`Job`
+    :param require_files: also ask for its traces (and the saved model of the job that saves one); ``False`` for
+        ``--report-only``, whose tables need only the run file (a fresh clone has the run files, not the traces)
+    """
     path = _run_path(job)
     if not path.exists():
         return None
@@ -493,6 +499,8 @@ def cached(job: Job) -> dict[str, Any] | None:
         return None
     if run.get("key") != job_key(job):
         return None
+    if not require_files:
+        return run
     files = [Path(job["out"]) / "traces" / f for f in run.get("traces", {}).values()]
     if run.get("key", {}).get("save_model"):
         files.append(_model_path(job["out"]))
@@ -574,8 +582,9 @@ def run_jobs(jobs: list[Job], followers: dict[str, list[Job]], n_jobs: int, resu
     :param followers: jobs to start once the job of that name has finished (the alpha sweep after its model)
     :param n_jobs: processes at a time, ``>= 1``
     :param resume: reuse stored runs whose settings match (:func:`cached`)
-    :param missing: when given, run nothing: the stored runs are reused (``resume`` is implied) and the names of
-        the jobs with no matching stored run are appended to this list (``--report-only``)
+    :param missing: when given, run nothing: the stored runs are reused (``resume`` is implied, their traces are
+        not required) and the names of the jobs with no matching stored run are appended to this list
+        (``--report-only``)
     :return: the records by job name, and the names of the reused ones
     :raises RuntimeError: when a job failed (after the others ran; their runs are stored)
     """
@@ -587,7 +596,7 @@ def run_jobs(jobs: list[Job], followers: dict[str, list[Job]], n_jobs: int, resu
     resume = resume or missing is not None
 
     def schedule(job: Job) -> None:
-        run = cached(job) if resume else None
+        run = cached(job, require_files=missing is None) if resume else None
         if run is None:
             if missing is not None:
                 missing.append(job_name(job))
@@ -965,17 +974,25 @@ def _load_trace(out: Path, name: str) -> dict[str, np.ndarray]:
 
 def figures(out: Path, records: dict[str, dict[str, Any]], results: dict[str, Any],
             experiments: Sequence[str]) -> list[str]:
-    """Figures 7-8 (seed 0's traces of every agent) and 9 (the sweep); returns their file names."""
+    """Figures 7-8 (seed 0's traces of every agent) and 9 (the sweep); returns their file names.
+
+    A figure whose traces are not all here (``--report-only`` on a fresh clone) is not redrawn: the stored one is
+    kept and listed.
+    """
     made = []
     for exp in experiments:
-        traces = {}
-        for agent in AGENTS:
-            run = records.get(f"{'comfort' if agent == 'MPC-CEM' else exp}_{agent}_0")
-            if run is not None and exp in run["traces"]:
-                traces[agent] = _load_trace(out, run["traces"][exp])
+        fig_name = "fig7_comfort_weekday.png" if exp == "comfort" else "fig8_chiller_weekday.png"
+        stored = {agent: run["traces"][exp] for agent in AGENTS
+                  if (run := records.get(f"{'comfort' if agent == 'MPC-CEM' else exp}_{agent}_0")) is not None
+                  and exp in run["traces"]}
+        if not all((out / "traces" / name).exists() for name in stored.values()):
+            if (out / fig_name).exists():
+                print(f"# {fig_name}: traces not here, the stored figure is kept", flush=True)
+                made.append(fig_name)
+            continue
+        traces = {agent: _load_trace(out, name) for agent, name in stored.items()}
         if not traces:
             continue
-        fig_name = "fig7_comfort_weekday.png" if exp == "comfort" else "fig8_chiller_weekday.png"
         day = results["test_day"]
         plot_day(traces, day, f"{'Thermal comfort' if exp == 'comfort' else 'Chiller cycling'} experiment, seed 0: "
                  f"test weekday {date_of(day)} (Dulles)", out / fig_name)

@@ -217,6 +217,24 @@ def test_report_only_reuses_the_stored_runs_and_lists_the_missing_ones(rb: Modul
     assert "CPO" in results["comfort"]["agents"] and "CPO" not in results["chiller"]["agents"]
 
 
+def test_report_only_needs_the_run_files_only(rb: ModuleType, tmp_path: Path) -> None:
+    """A fresh clone has the committed run files but not the traces: --report-only still reuses every run."""
+    s = _tiny_settings(rb)
+    records = _fake_records(rb, tmp_path, s, seeds=1)
+    for trace in (tmp_path / "traces").iterdir():
+        trace.unlink()
+    jobs, followers = rb.make_jobs(list(rb.EXPERIMENTS), 1, s, tmp_path)
+    assert all(rb.cached(j) is None for j in jobs)  # --resume would rerun them
+    missing: list[str] = []
+    got, reused = rb.run_jobs(jobs, followers, n_jobs=1, resume=False, missing=missing)
+    assert missing == [] and set(got) == set(reused) == set(records)
+    results = rb.build_results(got, list(rb.EXPERIMENTS), 1, s["alphas"], s["alpha"])
+    (tmp_path / "fig7_comfort_weekday.png").write_bytes(b"stored")
+    made = rb.figures(tmp_path, got, results, list(rb.EXPERIMENTS))
+    assert "fig7_comfort_weekday.png" in made and "fig8_chiller_weekday.png" not in made  # kept / nothing to keep
+    assert (tmp_path / "fig7_comfort_weekday.png").read_bytes() == b"stored"
+
+
 def test_train_mpc_keeps_the_seed_data_and_plans_after_it(rb: ModuleType) -> None:
     s = _tiny_settings(rb, seed_days=1, plan_weeks=48 / 1008)
     s["mpc"] = {**s["mpc"], "update_interval": 24}
