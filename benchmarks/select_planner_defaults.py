@@ -6,8 +6,11 @@ same models and planner budget (horizon, iterations, particles), seeds as parall
 * ``MPC-CEM``: the unconstrained baseline (hard top-k on the planned return, 500 samples / 50 elites);
 * ``CDCEM-{paper,ranked}-{mean,q90}-{500,100}``: MPC-CDCEM with ``feasibility_opinion`` "paper" (Eq. 3) or
   "ranked" (soft CCE), ``cost_aggregation`` "mean" or "quantile" (``cost_quantile`` 0.9) over the particles,
-  and 500 samples / 50 elites or 100 samples / 10 elites (the cost check). ``CDCEM-paper-mean-500`` is
-  today's default.
+  and 500 samples / 50 elites or 100 samples / 10 elites (the cost check). ``CDCEM-paper-mean-500`` was the
+  default before the first round, ``CDCEM-ranked-q90-100`` is the one it chose;
+* ``CDCEM-ranked-q90-100-members`` (the second round): ``CDCEM-ranked-q90-100`` with ``transition_noise=False``,
+  so that its particles follow the ensemble members' mean paths and the 0.9-quantile cost is a near worst case over
+  members (the models' disagreement) rather than over sampled transition noise.
 
 Per agent and task it reports, mean +- SD over seeds: violations during training (env steps with cost > 0),
 the final return (mean return of the last ``final_episodes`` training episodes), the final episode cost (the
@@ -97,6 +100,7 @@ def agents() -> dict[str, dict[str, Any]]:
                     algo="MPCCDCEM", n_samples=n, n_elites=k, cost_aggregation=aggregation,
                     feasibility_opinion=opinion, latent_horizon=5,
                 )
+    out["CDCEM-ranked-q90-100-members"] = {**out["CDCEM-ranked-q90-100"], "transition_noise": False}
     return out
 
 

@@ -85,6 +85,7 @@ BAD: list[tuple[str, Any, dict[str, Any]]] = [
     ("max_grad_norm", -1.0, {}), ("max_grad_norm", 0.0, {}), ("max_grad_norm", INF, {}),
     ("reward_fn", "not callable", {}), ("cost_fn", 3, {}),
     ("use_env_functions", "yes", {}),
+    ("transition_noise", "no", {}), ("transition_noise", 1, {}),
     ("model_structure", "manual", {}),
     ("stats_window_size", 0, {}),
     ("verbose", -1, {}), ("verbose", 1.0, {}),

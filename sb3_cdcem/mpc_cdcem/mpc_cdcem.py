@@ -77,6 +77,10 @@ class MPCCDCEM(BaseMPC):
         ``cost_std_weight`` stds): the last three judge feasibility on a pessimistic planned cost
     :param cost_quantile: the quantile of ``cost_aggregation="quantile"``, in ``(0, 1]``
     :param cost_std_weight: the std weight of ``cost_aggregation="mean_std"``, ``>= 0``
+    :param transition_noise: sample the ensemble's predicted transition noise along planned particles (PETS's
+        probabilistic propagation); ``False`` propagates each particle on its member's predicted mean, so the
+        particles differ only by member (the models' disagreement) and a pessimistic ``cost_aggregation`` is a
+        worst case over members, not over noise draws
     :param feasibility_opinion: ``"paper"`` (the paper's Eq. 3: soft top-k of the negated violation) or
         ``"ranked"`` (feasible samples by planned return above every infeasible one; see
         ``docs/algorithms/planner_options.md``); used by ``constraint_mode="soft"``
@@ -145,6 +149,7 @@ class MPCCDCEM(BaseMPC):
         cost_aggregation: CostAggregation = "quantile",
         cost_quantile: float = 0.9,
         cost_std_weight: float = 1.0,
+        transition_noise: bool = True,
         feasibility_opinion: FeasibilityOpinion = "ranked",
         feasibility_margin: float = 1.0,
         gamma: float = 0.99,
@@ -201,6 +206,7 @@ class MPCCDCEM(BaseMPC):
             cost_aggregation=cost_aggregation,
             cost_quantile=cost_quantile,
             cost_std_weight=cost_std_weight,
+            transition_noise=transition_noise,
             feasibility_opinion=feasibility_opinion,
             feasibility_margin=feasibility_margin,
             gamma=gamma,

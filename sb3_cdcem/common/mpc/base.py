@@ -133,6 +133,10 @@ class BaseMPC(BaseAlgorithm):
         ``cost_std_weight`` stds): the last three judge feasibility on a pessimistic planned cost
     :param cost_quantile: the quantile of ``cost_aggregation="quantile"``, in ``(0, 1]``
     :param cost_std_weight: the std weight of ``cost_aggregation="mean_std"``, ``>= 0``
+    :param transition_noise: sample the ensemble's predicted transition noise along planned particles (PETS's
+        probabilistic propagation); ``False`` propagates each particle on its member's predicted mean, so the
+        particles differ only by member (the models' disagreement) and a pessimistic ``cost_aggregation`` is a
+        worst case over members, not over noise draws
     :param feasibility_opinion: ``"paper"`` (the paper's Eq. 3: soft top-k of the negated violation) or
         ``"ranked"`` (feasible samples by planned return above every infeasible one; see
         ``docs/algorithms/planner_options.md``); used by ``constraint_mode="soft"``
@@ -204,6 +208,7 @@ class BaseMPC(BaseAlgorithm):
         cost_aggregation: CostAggregation,
         cost_quantile: float,
         cost_std_weight: float,
+        transition_noise: bool,
         feasibility_opinion: FeasibilityOpinion,
         feasibility_margin: float,
         gamma: float,
@@ -244,7 +249,8 @@ class BaseMPC(BaseAlgorithm):
             momentum=momentum, horizon=horizon, latent_horizon=latent_horizon, init_std=init_std,
             warm_start=warm_start, ensemble_size=ensemble_size, n_model_elites=n_model_elites,
             n_particles=n_particles, propagation=propagation, cost_aggregation=cost_aggregation,
-            cost_quantile=cost_quantile, cost_std_weight=cost_std_weight, feasibility_opinion=feasibility_opinion,
+            cost_quantile=cost_quantile, cost_std_weight=cost_std_weight, transition_noise=transition_noise,
+            feasibility_opinion=feasibility_opinion,
             feasibility_margin=feasibility_margin, gamma=gamma,
             buffer_size=buffer_size, learning_starts=learning_starts, update_interval=update_interval,
             dynamics_epochs=dynamics_epochs, dynamics_batch_size=dynamics_batch_size, dynamics_lr=dynamics_lr,
@@ -290,6 +296,7 @@ class BaseMPC(BaseAlgorithm):
         self.cost_aggregation: CostAggregation = cost_aggregation
         self.cost_quantile: float = settings["cost_quantile"]
         self.cost_std_weight: float = settings["cost_std_weight"]
+        self.transition_noise: bool = transition_noise
         self.feasibility_opinion: FeasibilityOpinion = feasibility_opinion
         self.feasibility_margin: float = settings["feasibility_margin"]
         self.gamma: float = settings["gamma"]
@@ -411,6 +418,7 @@ class BaseMPC(BaseAlgorithm):
             if s[name] is not None and not callable(s[name]):
                 raise ValueError(f"{name} must be None or a callable fn(obs, action, next_obs), got {s[name]!r}.")
         check_bool("use_env_functions", s["use_env_functions"])
+        check_bool("transition_noise", s["transition_noise"])
         structure = s["model_structure"]
         if not (structure is None or structure == "auto" or isinstance(structure, ModelStructure)):
             raise ValueError(
@@ -465,7 +473,8 @@ class BaseMPC(BaseAlgorithm):
             learn_cost=self._learn_cost, learn_reward=self._learn_reward,
             n_particles=self.n_particles, propagation=self.propagation, cost_aggregation=self.cost_aggregation,
             cost_quantile=self.cost_quantile, cost_std_weight=self.cost_std_weight,
-            gamma=self.gamma, init_std=self.init_std, warm_start=self.warm_start,
+            transition_noise=self.transition_noise, gamma=self.gamma, init_std=self.init_std,
+            warm_start=self.warm_start,
             model_structure=self.model_structure,
         )
         kwargs.update(self.policy_kwargs)

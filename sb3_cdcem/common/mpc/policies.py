@@ -57,6 +57,10 @@ class MPCPolicy(BasePolicy):
         ``cost_std_weight`` stds); see :func:`~sb3_cdcem.common.planning.rollout.aggregate_cost`
     :param cost_quantile: the quantile of ``cost_aggregation="quantile"``, in ``(0, 1]``
     :param cost_std_weight: the std weight of ``cost_aggregation="mean_std"``, ``>= 0``
+    :param transition_noise: sample the ensemble's predicted transition noise along planned particles (PETS's
+        probabilistic propagation); ``False`` propagates each particle on its member's predicted mean, so the
+        particles differ only by member (the models' disagreement) and a pessimistic ``cost_aggregation`` is a
+        worst case over members, not over noise draws
     :param gamma: discount of the planned return
     :param init_std: initial std of the planner's Gaussian (in latent or action units)
     :param warm_start: ``"shift"`` the last plan by one step, ``"keep"`` it, or ``"none"``
@@ -96,6 +100,7 @@ class MPCPolicy(BasePolicy):
         cost_aggregation: str = "mean",
         cost_quantile: float = 0.9,
         cost_std_weight: float = 1.0,
+        transition_noise: bool = True,
         gamma: float = 0.99,
         init_std: float = 0.5,
         warm_start: str = "shift",
@@ -119,6 +124,9 @@ class MPCPolicy(BasePolicy):
         self.cost_aggregation = cost_aggregation
         self.cost_quantile, self.cost_std_weight = check_cost_aggregation(cost_aggregation, cost_quantile,
                                                                           cost_std_weight)
+        if not isinstance(transition_noise, bool):
+            raise TypeError(f"transition_noise must be True or False, got {transition_noise!r}.")
+        self.transition_noise = transition_noise
         self.gamma = gamma
         self.init_std = init_std
         self.warm_start = warm_start
@@ -129,7 +137,8 @@ class MPCPolicy(BasePolicy):
             dynamics_lr=dynamics_lr, cost_lr=cost_lr, reward_lr=reward_lr,
             learn_cost=learn_cost, learn_reward=learn_reward, n_particles=n_particles, propagation=propagation,
             cost_aggregation=cost_aggregation, cost_quantile=cost_quantile, cost_std_weight=cost_std_weight,
-            gamma=gamma, init_std=init_std, warm_start=warm_start, model_structure=model_structure,
+            transition_noise=transition_noise, gamma=gamma, init_std=init_std, warm_start=warm_start,
+            model_structure=model_structure,
         )
         obs_dim = int(np.prod(observation_space.shape))
         act_dim = int(np.prod(action_space.shape))
@@ -242,7 +251,7 @@ class MPCPolicy(BasePolicy):
             self.dynamics, obs, actions, self._reward, self._cost, gamma=self.gamma, n_particles=self.n_particles,
             propagation=self.propagation, cost_aggregation=self.cost_aggregation, cost_quantile=self.cost_quantile,
             cost_std_weight=self.cost_std_weight, generator=generator if generator is not None else self.generator(),
-            noise=noise,
+            noise=noise, deterministic=not self.transition_noise,
         )
 
     def plan(
@@ -272,7 +281,8 @@ class MPCPolicy(BasePolicy):
         # candidate (particle p of every action sequence sees the same noise path), so that plans are
         # compared under the same model randomness, and the draws cost H x P x O, not M x H x P x B x N x O.
         shape = (self.horizon, self.n_particles, 1, self.dynamics.target_dim)
-        noise = th.randn(shape, generator=gen, device=gen.device, dtype=obs.dtype).to(obs.device)
+        noise = (th.randn(shape, generator=gen, device=gen.device, dtype=obs.dtype).to(obs.device)
+                 if self.transition_noise else None)
 
         def objective(z: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
             if not (checkpoint and th.is_grad_enabled()):
