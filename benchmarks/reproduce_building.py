@@ -88,7 +88,7 @@ from sb3_cdcem.envs.building import NSUController
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _stats import BOOTSTRAP_SEED, CONFIDENCE, N_BOOTSTRAP, summarize  # noqa: E402, I001
-from _planner_options import PLANNER_OPTIONS, class_planner_options  # noqa: E402
+from _planner_options import LEGACY_VALUES, PLANNER_OPTIONS, class_planner_options  # noqa: E402
 from _jobs import git_commit, spawn_pool  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -104,7 +104,8 @@ FEASIBILITY_SETTINGS = PLANNER_OPTIONS
 MPC_AGENTS: dict[str, tuple[type, dict[str, Any]]] = {
     "MPC-CEM": (MPCCEM, {}),
     "MPC-CDCEM": (MPCCDCEM, {}),
-    "MPC-CDCEM-paper": (MPCCDCEM, {"feasibility_opinion": "paper", "cost_aggregation": "mean"}),
+    "MPC-CDCEM-paper": (MPCCDCEM, {"feasibility_opinion": "paper", "cost_aggregation": "mean",
+                                   "transition_noise": True}),
 }
 CDCEM_ONLY = ("latent_horizon", "kappa", "cost_threshold", "decoder_gradient_steps", "decoder_n_samples",
               "decoder_n_elites", "decoder_batch_size")
@@ -207,9 +208,16 @@ def plan_steps(s: dict[str, Any]) -> int:
     return int(round(s["plan_weeks"] * STEPS_PER_WEEK))
 
 
-def class_defaults() -> dict[str, Any]:
-    """``MPCCDCEM``'s class defaults of the feasibility settings (what MPC-CDCEM runs with; recorded in each run)."""
-    return class_planner_options(MPCCDCEM)
+def class_defaults(agent: str = "MPC-CDCEM") -> dict[str, Any]:
+    """``MPCCDCEM``'s class defaults of the feasibility settings (what MPC-CDCEM runs with; recorded in each run).
+
+    :param agent: the agent whose run key this is: MPC-CEM (``MPCCEM``, its own defaults) and MPC-CDCEM-paper (it
+        pins them) do not depend on the options added later (``LEGACY_VALUES``), so theirs leave them out
+    """
+    defaults = class_planner_options(MPCCDCEM)
+    if agent in ("MPC-CEM", "MPC-CDCEM-paper"):
+        return {k: v for k, v in defaults.items() if k not in LEGACY_VALUES}
+    return defaults
 
 
 def mpc_kwargs(name: str, s: dict[str, Any]) -> tuple[type, dict[str, Any]]:
@@ -465,7 +473,7 @@ def job_key(job: Job) -> dict[str, Any]:
                            "seed": job["seed"], "test_days": s["test_days"]}
     if job["agent"] in MPC_AGENTS or job["kind"] == "sweep":
         key.update(mpc=s["mpc"], seed_days=s["seed_days"], plan_weeks=s["plan_weeks"], seed_policy=s["seed_policy"],
-                   alpha=s["alpha"], class_defaults=class_defaults())
+                   alpha=s["alpha"], class_defaults=class_defaults(job["agent"]))
         if job["agent"] == "MPC-CDCEM" and job["experiment"] == "comfort" and job["seed"] == 0:
             key["save_model"] = bool(job.get("save_model", False))
     if job["agent"] == "CPO":

@@ -46,7 +46,7 @@ from sb3_cdcem import CPO, MPCCDCEM, MPCCEM, PPOLagrangian
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _stats import BOOTSTRAP_SEED, CONFIDENCE, N_BOOTSTRAP, Summary, bootstrap_mean_ci, summarize  # noqa: E402, I001, F401
-from _planner_options import class_planner_options  # noqa: E402
+from _planner_options import class_planner_options, without_legacy  # noqa: E402
 from _jobs import git_commit, spawn_pool  # noqa: E402
 
 ENV_ID = "SafePointGoal1-v0"
@@ -69,7 +69,8 @@ MB_COMMON: dict[str, Any] = dict(
 MB_ALGOS: dict[str, tuple[type, dict[str, Any]]] = {
     "MPC-CEM": (MPCCEM, {}),
     "MPC-CDCEM": (MPCCDCEM, {"latent_horizon": 5, **class_planner_options(MPCCDCEM)}),
-    "MPC-CDCEM-paper": (MPCCDCEM, {"latent_horizon": 5, "feasibility_opinion": "paper", "cost_aggregation": "mean"}),
+    "MPC-CDCEM-paper": (MPCCDCEM, {"latent_horizon": 5, "feasibility_opinion": "paper", "cost_aggregation": "mean",
+                                   "transition_noise": True}),
     "MPC-CCE": (MPCCEM, {"constraint_mode": "hard"}),
     "MPC-RCE": (MPCCEM, {"constraint_mode": "hard", "cost_aggregation": "max"}),
 }
@@ -122,6 +123,11 @@ def _run_path(out: Path, kind: str, name: str, seed: int) -> Path:
     return out / "runs" / f"{kind}_{name}_{seed}.json"
 
 
+def _kwargs_record(kwargs: dict[str, Any]) -> dict[str, str]:
+    """A run's keywords as stored (``repr`` of each; a later planner option at its earlier value left out)."""
+    return {k: repr(v) for k, v in without_legacy(kwargs).items()}
+
+
 def _cached(kind: str, name: str, kwargs: dict[str, Any], seed: int, steps: int, window: int,
             out: Path) -> dict[str, Any] | None:
     """The stored run of these settings, or ``None`` when there is none (or it was run with other settings)."""
@@ -130,7 +136,7 @@ def _cached(kind: str, name: str, kwargs: dict[str, Any], seed: int, steps: int,
         return None
     run = json.loads(path.read_text())
     same = (run.get("steps") == steps and run.get("window") == window and "violations_total" in run
-            and run.get("kwargs") == {k: repr(v) for k, v in kwargs.items()})
+            and run.get("kwargs") == _kwargs_record(kwargs))
     return run if same else None
 
 
@@ -170,7 +176,7 @@ def run_one(kind: str, name: str, cls: type, kwargs: dict[str, Any], seed: int, 
     result = {"kind": kind, "name": name, "seed": seed, "steps": steps, "window": window, "action_repeat": repeat,
               "violations_in_window": recorder.violations_in_window, "violations_total": recorder.violations_total,
               "episodes": recorder.episodes, "steps_per_second": steps / elapsed, "seconds": elapsed,
-              "torch_threads": th.get_num_threads(), "kwargs": {k: repr(v) for k, v in kwargs.items()}}
+              "torch_threads": th.get_num_threads(), "kwargs": _kwargs_record(kwargs)}
     path = _run_path(out, kind, name, seed)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result))

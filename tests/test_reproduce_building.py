@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 import sys
 from collections.abc import Iterator
@@ -101,10 +102,16 @@ def test_agents_take_the_class_defaults_or_pin_the_paper(rb: ModuleType) -> None
     _, cem = rb.mpc_kwargs("MPC-CEM", s)
     assert not set(rb.FEASIBILITY_SETTINGS) & set(cdcem)
     assert paper["feasibility_opinion"] == "paper" and paper["cost_aggregation"] == "mean"
+    assert paper["transition_noise"] is True and "transition_noise" not in cem  # MPCCEM's own default
     assert not set(rb.CDCEM_ONLY) & set(cem) and cdcem["latent_horizon"] == s["mpc"]["latent_horizon"]
     assert cdcem["learning_starts"] == 0 and cdcem["buffer_size"] == 2 * 144 + 144
     agent = rb.make_mpc("MPC-CDCEM", "comfort", s, seed=0)
-    assert {k: getattr(agent, k) for k in rb.FEASIBILITY_SETTINGS} == rb.class_defaults()
+    defaults = {k: v.default for k, v in inspect.signature(MPCCDCEM.__init__).parameters.items()}
+    assert {k: getattr(agent, k) for k in rb.FEASIBILITY_SETTINGS} == {k: defaults[k] for k in rb.FEASIBILITY_SETTINGS}
+    # an option added later is in the key only away from the value every earlier run had
+    assert ("transition_noise" in rb.class_defaults()) == (defaults["transition_noise"] is not True)
+    assert "transition_noise" not in rb.class_defaults("MPC-CEM") and "transition_noise" not in rb.class_defaults(
+        "MPC-CDCEM-paper")
     assert isinstance(agent, MPCCDCEM)
 
 
