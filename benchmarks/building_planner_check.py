@@ -11,8 +11,9 @@ deterministically to ``--step`` (default: the first occupied step of Thursday 1 
   seed) and with each member's mean prediction (``model_rollout(..., deterministic=True)``), with the mean and the
   0.9-quantile over particles (the planner's aggregations), and the zone temperature 1 h and ``H`` ahead.
 * **The test weekday re-planned** with the same trained models and decoder under planner variants (``--variants``:
-  the trained settings, ``alpha = 0``, ``cost_aggregation="mean"``, the paper's pool): violations, HVAC energy, the
-  fraction of the planner's samples predicted feasible at occupied steps, and the mean set-point offset.
+  the trained settings, ``alpha = 0``, ``cost_aggregation="mean"``, the paper's pool, ``transition_noise=False``):
+  violations, HVAC energy, the fraction of the planner's samples predicted feasible at occupied steps, and the mean
+  set-point offset.
 
 This is a diagnosis of a judged task: nothing here feeds back into a default.
 
@@ -45,13 +46,14 @@ from sb3_cdcem.envs.building import OBS_INDEX
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import reproduce_building as R  # noqa: E402  (a sibling script: its settings and helpers)
 
-#: Planner variants of the re-planned weekday: changes to the policy's planner and cost aggregation.
+#: Planner variants of the re-planned weekday: changes to the policy's planner, cost aggregation and transition noise.
 VARIANTS: dict[str, dict[str, Any]] = {
     "trained": {},
     "alpha0": {"alpha": 0.0},
     "mean": {"cost_aggregation": "mean"},
     "paper-mean": {"feasibility_opinion": "paper", "cost_aggregation": "mean"},
     "alpha0-paper-mean": {"alpha": 0.0, "feasibility_opinion": "paper", "cost_aggregation": "mean"},
+    "members": {"transition_noise": False},
 }
 FIRST_OCCUPIED_STEP = 48  # 08:00 on Thursday 1 June, the first day of the Dulles test
 
@@ -72,6 +74,8 @@ def apply_variant(agent: MPCCDCEM, variant: str) -> None:
     policy = agent.policy
     if "cost_aggregation" in changes:
         policy.cost_aggregation = changes.pop("cost_aggregation")
+    if "transition_noise" in changes:
+        policy.transition_noise = changes.pop("transition_noise")
     policy.planner = dataclasses.replace(policy.planner, **changes)
 
 
@@ -224,13 +228,15 @@ def main(argv: Sequence[str] | None = None) -> str:
                   "| variant | planner | comfort violations | HVAC kWh | feasible samples (occupied steps) "
                   "| occupied steps with a feasible sample | mean offset when occupied [K] | s |",
                   "|---|---|---:|---:|---:|---:|---:|---:|"]
-        base = (policy.planner, policy.cost_aggregation)
+        base = (policy.planner, policy.cost_aggregation, policy.transition_noise)
         for v in variants:
             fresh = load_agent(args.model, args.quick, args.seed) if args.model is not None else agent
-            fresh.policy.planner, fresh.policy.cost_aggregation = base  # each variant from the trained settings
+            # each variant from the trained settings
+            fresh.policy.planner, fresh.policy.cost_aggregation, fresh.policy.transition_noise = base
             d = replan_day(fresh, v)
             p = fresh.policy
-            desc = f"alpha {p.planner.alpha:g}, {p.planner.feasibility_opinion}, {p.cost_aggregation}"
+            desc = (f"alpha {p.planner.alpha:g}, {p.planner.feasibility_opinion}, {p.cost_aggregation}"
+                    + ("" if p.transition_noise else ", member means"))
             lines.append(f"| {v} | {desc} | {d['violations']:.0f} | {d['kwh']:,.0f} | {d['feasible']:.3f} | "
                          f"{d['any_feasible']} / {d['occupied']} | {d['offset']:+.2f} | {d['seconds']:.0f} |")
     text = "\n".join(lines)

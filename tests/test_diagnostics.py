@@ -52,7 +52,7 @@ def test_building_model_check_runs() -> None:
 @pytest.mark.slow
 @pytest.mark.timeout(700)
 def test_building_planner_check_runs() -> None:
-    out = _run("building_planner_check.py", "--quick", "--offsets", "-3,0,3", "--variants", "trained,alpha0",
+    out = _run("building_planner_check.py", "--quick", "--offsets", "-3,0,3", "--variants", "trained,members",
                "--step", "60")
     offsets = _table_rows(out)
     assert [r[0] for r in offsets] == ["-3.0", "+0.0", "+3.0"]
@@ -61,9 +61,9 @@ def test_building_planner_check_runs() -> None:
         sampled, means = json.loads(r[2]), json.loads(r[5])  # per-particle lists, e.g. "[0, 2]"
         assert 0 <= true <= horizon and len(sampled) == len(means) == 2  # the quick agent's 2 particles
         assert all(0 <= c <= horizon for c in sampled + means)
-    variants = _table_rows(out, first="trained|alpha0")
-    assert [r[0] for r in variants] == ["trained", "alpha0"]
-    assert variants[1][1].startswith("alpha 0,")
+    variants = _table_rows(out, first="trained|members")
+    assert [r[0] for r in variants] == ["trained", "members"]
+    assert variants[1][1].endswith(", member means") and not variants[0][1].endswith("member means")
     for r in variants:
         occupied = int(r[5].split("/")[1])
         assert 0 <= float(r[2]) <= occupied and 0.0 <= float(r[4]) <= 1.0
@@ -85,6 +85,6 @@ def test_building_planner_check_refuses_bad_options(args: list[str], message: st
 
 def test_building_planner_check_variants_change_only_the_planner() -> None:
     check = load_benchmark("building_planner_check")
-    assert set(check.VARIANTS) == {"trained", "alpha0", "mean", "paper-mean", "alpha0-paper-mean"}
+    assert set(check.VARIANTS) == {"trained", "alpha0", "mean", "paper-mean", "alpha0-paper-mean", "members"}
     with pytest.raises(ValueError, match="variant must be one of"):
         check.apply_variant(None, "greedy")
