@@ -14,9 +14,9 @@ import inspect
 from typing import Any
 
 PLANNER_OPTIONS = ("feasibility_opinion", "feasibility_margin", "cost_aggregation", "cost_quantile", "cost_std_weight",
-                   "transition_noise")
+                   "transition_noise", "cost_particles")
 # option -> the behaviour of every run stored before the option existed
-LEGACY_VALUES: dict[str, Any] = {"transition_noise": True}
+LEGACY_VALUES: dict[str, Any] = {"transition_noise": True, "cost_particles": "sampled"}
 
 
 def without_legacy(options: dict[str, Any]) -> dict[str, Any]:

@@ -11,7 +11,8 @@ deterministically to ``--step`` (default: the first occupied step of Thursday 1 
   seed) and with each member's mean prediction (``model_rollout(..., deterministic=True)``), with the mean and the
   0.9-quantile over particles (the planner's aggregations), and the zone temperature 1 h and ``H`` ahead.
 * **The test weekday re-planned** with the same trained models and decoder under planner variants (``--variants``:
-  the trained settings, ``alpha = 0``, ``cost_aggregation="mean"``, the paper's pool, ``transition_noise=False``):
+  the trained settings, ``alpha = 0``, ``cost_aggregation="mean"``, the paper's pool, ``transition_noise=False``,
+  ``cost_particles="members"``):
   violations, HVAC energy, the fraction of the planner's samples predicted feasible at occupied steps, and the mean
   set-point offset.
 
@@ -54,6 +55,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "paper-mean": {"feasibility_opinion": "paper", "cost_aggregation": "mean"},
     "alpha0-paper-mean": {"alpha": 0.0, "feasibility_opinion": "paper", "cost_aggregation": "mean"},
     "members": {"transition_noise": False},
+    "member-cost": {"cost_particles": "members"},
 }
 FIRST_OCCUPIED_STEP = 48  # 08:00 on Thursday 1 June, the first day of the Dulles test
 
@@ -76,6 +78,8 @@ def apply_variant(agent: MPCCDCEM, variant: str) -> None:
         policy.cost_aggregation = changes.pop("cost_aggregation")
     if "transition_noise" in changes:
         policy.transition_noise = changes.pop("transition_noise")
+    if "cost_particles" in changes:
+        policy.cost_particles = changes.pop("cost_particles")
     policy.planner = dataclasses.replace(policy.planner, **changes)
 
 
@@ -228,15 +232,17 @@ def main(argv: Sequence[str] | None = None) -> str:
                   "| variant | planner | comfort violations | HVAC kWh | feasible samples (occupied steps) "
                   "| occupied steps with a feasible sample | mean offset when occupied [K] | s |",
                   "|---|---|---:|---:|---:|---:|---:|---:|"]
-        base = (policy.planner, policy.cost_aggregation, policy.transition_noise)
+        base = (policy.planner, policy.cost_aggregation, policy.transition_noise, policy.cost_particles)
         for v in variants:
             fresh = load_agent(args.model, args.quick, args.seed) if args.model is not None else agent
             # each variant from the trained settings
-            fresh.policy.planner, fresh.policy.cost_aggregation, fresh.policy.transition_noise = base
+            (fresh.policy.planner, fresh.policy.cost_aggregation, fresh.policy.transition_noise,
+             fresh.policy.cost_particles) = base
             d = replan_day(fresh, v)
             p = fresh.policy
             desc = (f"alpha {p.planner.alpha:g}, {p.planner.feasibility_opinion}, {p.cost_aggregation}"
-                    + ("" if p.transition_noise else ", member means"))
+                    + ("" if p.transition_noise else ", member means")
+                    + (", cost on member means" if p.cost_particles == "members" else ""))
             lines.append(f"| {v} | {desc} | {d['violations']:.0f} | {d['kwh']:,.0f} | {d['feasible']:.3f} | "
                          f"{d['any_feasible']} / {d['occupied']} | {d['offset']:+.2f} | {d['seconds']:.0f} |")
     text = "\n".join(lines)

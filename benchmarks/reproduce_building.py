@@ -105,7 +105,7 @@ MPC_AGENTS: dict[str, tuple[type, dict[str, Any]]] = {
     "MPC-CEM": (MPCCEM, {}),
     "MPC-CDCEM": (MPCCDCEM, {}),
     "MPC-CDCEM-paper": (MPCCDCEM, {"feasibility_opinion": "paper", "cost_aggregation": "mean",
-                                   "transition_noise": True}),
+                                   "transition_noise": True, "cost_particles": "sampled"}),
 }
 CDCEM_ONLY = ("latent_horizon", "kappa", "cost_threshold", "decoder_gradient_steps", "decoder_n_samples",
               "decoder_n_elites", "decoder_batch_size")

@@ -70,7 +70,7 @@ MB_ALGOS: dict[str, tuple[type, dict[str, Any]]] = {
     "MPC-CEM": (MPCCEM, {}),
     "MPC-CDCEM": (MPCCDCEM, {"latent_horizon": 5, **class_planner_options(MPCCDCEM)}),
     "MPC-CDCEM-paper": (MPCCDCEM, {"latent_horizon": 5, "feasibility_opinion": "paper", "cost_aggregation": "mean",
-                                   "transition_noise": True}),
+                                   "transition_noise": True, "cost_particles": "sampled"}),
     "MPC-CCE": (MPCCEM, {"constraint_mode": "hard"}),
     "MPC-RCE": (MPCCEM, {"constraint_mode": "hard", "cost_aggregation": "max"}),
 }

@@ -10,7 +10,9 @@ same models and planner budget (horizon, iterations, particles), seeds as parall
   default before the first round, ``CDCEM-ranked-q90-100`` is the one it chose;
 * ``CDCEM-ranked-q90-100-members`` (the second round): ``CDCEM-ranked-q90-100`` with ``transition_noise=False``,
   so that its particles follow the ensemble members' mean paths and the 0.9-quantile cost is a near worst case over
-  members (the models' disagreement) rather than over sampled transition noise.
+  members (the models' disagreement) rather than over sampled transition noise;
+* ``CDCEM-ranked-q90-100-membercost`` (the third round): ``CDCEM-ranked-q90-100`` with ``cost_particles="members"``:
+  the return on the sampled particles as the default, the cost (0.9-quantile) on the members' mean paths.
 
 Per agent and task it reports, mean +- SD over seeds: violations during training (env steps with cost > 0),
 the final return (mean return of the last ``final_episodes`` training episodes), the final episode cost (the
@@ -101,6 +103,7 @@ def agents() -> dict[str, dict[str, Any]]:
                     feasibility_opinion=opinion, latent_horizon=5,
                 )
     out["CDCEM-ranked-q90-100-members"] = {**out["CDCEM-ranked-q90-100"], "transition_noise": False}
+    out["CDCEM-ranked-q90-100-membercost"] = {**out["CDCEM-ranked-q90-100"], "cost_particles": "members"}
     return out
 
 

@@ -85,6 +85,7 @@ def test_building_planner_check_refuses_bad_options(args: list[str], message: st
 
 def test_building_planner_check_variants_change_only_the_planner() -> None:
     check = load_benchmark("building_planner_check")
-    assert set(check.VARIANTS) == {"trained", "alpha0", "mean", "paper-mean", "alpha0-paper-mean", "members"}
+    assert set(check.VARIANTS) == {"trained", "alpha0", "mean", "paper-mean", "alpha0-paper-mean", "members",
+                                   "member-cost"}
     with pytest.raises(ValueError, match="variant must be one of"):
         check.apply_variant(None, "greedy")

@@ -16,15 +16,18 @@ from sb3_cdcem import MPCCDCEM, MPCCEM
 @pytest.mark.parametrize("algo, kwargs", [(MPCCDCEM, TINY_CDCEM), (MPCCEM, TINY)])
 def test_options_reach_planner_and_rollout_and_survive_save_load(algo, kwargs, tmp_path: Path) -> None:
     model = algo("MlpPolicy", "SafeHazardPoint-v0", seed=0, feasibility_opinion="ranked", feasibility_margin=0.5,
-                 cost_aggregation="quantile", cost_quantile=0.75, transition_noise=False, **kwargs)
+                 cost_aggregation="quantile", cost_quantile=0.75, transition_noise=False, cost_particles="members",
+                 **kwargs)
     for planner in (model.planner, model.decoder_planner):
         assert (planner.feasibility_opinion, planner.feasibility_margin) == ("ranked", 0.5)
     assert (model.policy.cost_aggregation, model.policy.cost_quantile) == ("quantile", 0.75)
     assert model.transition_noise is False and model.policy.transition_noise is False
+    assert model.cost_particles == model.policy.cost_particles == "members"
     model.save(tmp_path / "m")
     loaded = algo.load(tmp_path / "m", env=model.get_env())
     assert (loaded.planner.feasibility_opinion, loaded.policy.cost_quantile) == ("ranked", 0.75)
     assert loaded.transition_noise is False and loaded.policy.transition_noise is False
+    assert loaded.policy.cost_particles == "members"
 
 
 def _planned(aggregation: str, seed: int = 2, start: tuple[float, ...] = (-0.8, 0.1, 0.0, 0.0),
@@ -65,3 +68,13 @@ def test_without_transition_noise_the_particles_are_the_members_mean_paths() -> 
     noisy_mean = _planned_cost("mean", **{**one, "transition_noise": True})
     noisy_worst = _planned_cost("max", **{**one, "transition_noise": True})
     assert bool((noisy_worst > noisy_mean + 1e-6).any())  # the noise alone spreads one member's particles
+
+
+def test_cost_on_the_members_mean_paths_keeps_the_sampled_return() -> None:
+    """``cost_particles="members"``: the return is the default's (same noise, same particles); the cost is that of
+    the members' mean paths (``transition_noise=False`` with one particle per member)."""
+    ret, cost = _planned("max")
+    ret_m, cost_m = _planned("max", cost_particles="members")
+    _, cost_means = _planned("max", transition_noise=False, n_particles=2)
+    assert th.allclose(ret_m, ret, atol=1e-5) and th.allclose(cost_m, cost_means, atol=1e-5)
+    assert not th.allclose(cost_m, cost)

@@ -86,6 +86,7 @@ BAD: list[tuple[str, Any, dict[str, Any]]] = [
     ("reward_fn", "not callable", {}), ("cost_fn", 3, {}),
     ("use_env_functions", "yes", {}),
     ("transition_noise", "no", {}), ("transition_noise", 1, {}),
+    ("cost_particles", "worst", {}), ("cost_particles", "members", {"propagation": "ts1"}),
     ("model_structure", "manual", {}),
     ("stats_window_size", 0, {}),
     ("verbose", -1, {}), ("verbose", 1.0, {}),

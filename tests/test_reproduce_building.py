@@ -103,6 +103,7 @@ def test_agents_take_the_class_defaults_or_pin_the_paper(rb: ModuleType) -> None
     assert not set(rb.FEASIBILITY_SETTINGS) & set(cdcem)
     assert paper["feasibility_opinion"] == "paper" and paper["cost_aggregation"] == "mean"
     assert paper["transition_noise"] is True and "transition_noise" not in cem  # MPCCEM's own default
+    assert paper["cost_particles"] == "sampled" and "cost_particles" not in cem
     assert not set(rb.CDCEM_ONLY) & set(cem) and cdcem["latent_horizon"] == s["mpc"]["latent_horizon"]
     assert cdcem["learning_starts"] == 0 and cdcem["buffer_size"] == 2 * 144 + 144
     agent = rb.make_mpc("MPC-CDCEM", "comfort", s, seed=0)

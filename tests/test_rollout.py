@@ -235,3 +235,41 @@ def test_bad_cost_aggregation_settings(kwargs: dict, match: str) -> None:
     model, _ = _linear_ensemble()
     with pytest.raises(ValueError, match=match):
         model_rollout(model, th.zeros(1, OBS), th.zeros(1, 2, 3, ACT), reward_fn, cost_fn, **kwargs)
+
+
+@pytest.mark.parametrize("n_particles", [2 * ENS, ENS + 1])  # member-major blocks, and the generic layout
+@pytest.mark.parametrize("shared_noise", [True, False])
+def test_cost_on_the_members_mean_paths_keeps_the_return(n_particles: int, shared_noise: bool) -> None:
+    """Known answers of ``cost_particles="members"``: the return is the sampled particles' (the same noise gives the
+    same return as ``"sampled"``); the cost is that of one noise-free particle per member (a deterministic
+    ``"tsinf"`` rollout with ``P = n_elites``), aggregated over the members."""
+    model, _ = _linear_ensemble(logvar=-1.0)
+    g = th.Generator().manual_seed(5)
+    b, n, h = 2, 4, 6
+    obs0 = th.randn(b, OBS, generator=g)
+    actions = th.rand(b, n, h, ACT, generator=g) * 2 - 1
+    shape = (h, n_particles, 1, OBS) if shared_noise else (h, n_particles * b * n, OBS)
+    noise = th.randn(*shape, generator=g)
+    for aggregation in ("mean", "max"):
+        kwargs = dict(n_particles=n_particles, propagation="tsinf", noise=noise, cost_aggregation=aggregation)
+        r_members, c_members = model_rollout(model, obs0, actions, reward_fn, cost_fn, cost_particles="members",
+                                             **kwargs)
+        r_sampled, c_sampled = model_rollout(model, obs0, actions, reward_fn, cost_fn, **kwargs)
+        _, c_means = model_rollout(model, obs0, actions, reward_fn, cost_fn, n_particles=ENS, propagation="tsinf",
+                                   deterministic=True, cost_aggregation=aggregation)
+        th.testing.assert_close(r_members, r_sampled)
+        th.testing.assert_close(c_members, c_means)
+        assert not th.allclose(c_members, c_sampled)  # the sampled particles' cost carries the noise
+
+
+def test_cost_on_the_members_mean_paths_without_given_noise_and_its_errors() -> None:
+    model, _ = _linear_ensemble(logvar=-1.0)
+    obs0, actions = th.zeros(1, OBS), th.full((1, 3, 4, ACT), 0.5)
+    out = [model_rollout(model, obs0, actions, reward_fn, cost_fn, n_particles=ENS, cost_particles="members",
+                         generator=th.Generator().manual_seed(s)) for s in (0, 1)]
+    assert not th.allclose(out[0][0], out[1][0])  # the return's noise is drawn
+    th.testing.assert_close(out[0][1], out[1][1])  # the cost's particles have none
+    with pytest.raises(ValueError, match="needs propagation='tsinf'"):
+        model_rollout(model, obs0, actions, reward_fn, cost_fn, propagation="ts1", cost_particles="members")
+    with pytest.raises(ValueError, match="Unknown cost_particles"):
+        model_rollout(model, obs0, actions, reward_fn, cost_fn, cost_particles="worst")

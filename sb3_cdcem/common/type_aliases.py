@@ -36,6 +36,11 @@ CostAggregation = Literal["mean", "max", "quantile", "mean_std"]
 (``cost_quantile``), or the mean plus ``cost_std_weight`` standard deviations (a disagreement margin)."""
 COST_AGGREGATIONS: tuple[str, ...] = get_args(CostAggregation)
 
+CostParticles = Literal["sampled", "members"]
+"""Which particles a planned trajectory's cost is read off: the planner's sampled particles (those of the return), or
+one noise-free particle per ensemble member (the members' mean paths, under ``"tsinf"``)."""
+COST_PARTICLES: tuple[str, ...] = get_args(CostParticles)
+
 WarmStart = Literal["shift", "keep", "none"]
 """How the last plan starts the next one: shifted by one step, kept, or not used."""
 WARM_STARTS: tuple[str, ...] = get_args(WarmStart)

@@ -14,6 +14,7 @@ from sb3_cdcem.common.mpc.policies import MPCPolicy
 from sb3_cdcem.common.type_aliases import (
     ConstraintMode,
     CostAggregation,
+    CostParticles,
     FeasibilityOpinion,
     Propagation,
     TransitionFn,
@@ -76,6 +77,9 @@ class MPCCEM(BaseMPC):
         probabilistic propagation); ``False`` propagates each particle on its member's predicted mean, so the
         particles differ only by member (the models' disagreement) and a pessimistic ``cost_aggregation`` is a
         worst case over members, not over noise draws
+    :param cost_particles: the particles the planned cost is read off: ``"sampled"`` (those of the return) or
+        ``"members"`` (one noise-free particle per elite member, under ``"tsinf"``: the cost is aggregated over the
+        members' mean paths while the return stays on the sampled particles)
     :param feasibility_opinion: ``"paper"`` (the paper's Eq. 3: soft top-k of the negated violation) or
         ``"ranked"`` (feasible samples by planned return above every infeasible one; see
         ``docs/algorithms/planner_options.md``); used by ``constraint_mode="soft"``
@@ -145,6 +149,7 @@ class MPCCEM(BaseMPC):
         cost_quantile: float = 0.9,
         cost_std_weight: float = 1.0,
         transition_noise: bool = True,
+        cost_particles: CostParticles = "sampled",
         feasibility_opinion: FeasibilityOpinion = "ranked",
         feasibility_margin: float = 1.0,
         gamma: float = 0.99,
@@ -202,6 +207,7 @@ class MPCCEM(BaseMPC):
             cost_quantile=cost_quantile,
             cost_std_weight=cost_std_weight,
             transition_noise=transition_noise,
+            cost_particles=cost_particles,
             feasibility_opinion=feasibility_opinion,
             feasibility_margin=feasibility_margin,
             gamma=gamma,

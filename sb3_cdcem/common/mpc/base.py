@@ -44,11 +44,13 @@ from sb3_cdcem.common.planning.rollout import check_cost_aggregation
 from sb3_cdcem.common.type_aliases import (
     CONSTRAINT_MODES,
     COST_AGGREGATIONS,
+    COST_PARTICLES,
     FEASIBILITY_OPINIONS,
     PROPAGATIONS,
     WARM_STARTS,
     ConstraintMode,
     CostAggregation,
+    CostParticles,
     FeasibilityOpinion,
     Propagation,
     TransitionFn,
@@ -137,6 +139,9 @@ class BaseMPC(BaseAlgorithm):
         probabilistic propagation); ``False`` propagates each particle on its member's predicted mean, so the
         particles differ only by member (the models' disagreement) and a pessimistic ``cost_aggregation`` is a
         worst case over members, not over noise draws
+    :param cost_particles: the particles the planned cost is read off: ``"sampled"`` (those of the return) or
+        ``"members"`` (one noise-free particle per elite member, under ``"tsinf"``: the cost is aggregated over the
+        members' mean paths while the return stays on the sampled particles)
     :param feasibility_opinion: ``"paper"`` (the paper's Eq. 3: soft top-k of the negated violation) or
         ``"ranked"`` (feasible samples by planned return above every infeasible one; see
         ``docs/algorithms/planner_options.md``); used by ``constraint_mode="soft"``
@@ -209,6 +214,7 @@ class BaseMPC(BaseAlgorithm):
         cost_quantile: float,
         cost_std_weight: float,
         transition_noise: bool,
+        cost_particles: CostParticles,
         feasibility_opinion: FeasibilityOpinion,
         feasibility_margin: float,
         gamma: float,
@@ -250,7 +256,7 @@ class BaseMPC(BaseAlgorithm):
             warm_start=warm_start, ensemble_size=ensemble_size, n_model_elites=n_model_elites,
             n_particles=n_particles, propagation=propagation, cost_aggregation=cost_aggregation,
             cost_quantile=cost_quantile, cost_std_weight=cost_std_weight, transition_noise=transition_noise,
-            feasibility_opinion=feasibility_opinion,
+            cost_particles=cost_particles,            feasibility_opinion=feasibility_opinion,
             feasibility_margin=feasibility_margin, gamma=gamma,
             buffer_size=buffer_size, learning_starts=learning_starts, update_interval=update_interval,
             dynamics_epochs=dynamics_epochs, dynamics_batch_size=dynamics_batch_size, dynamics_lr=dynamics_lr,
@@ -297,6 +303,7 @@ class BaseMPC(BaseAlgorithm):
         self.cost_quantile: float = settings["cost_quantile"]
         self.cost_std_weight: float = settings["cost_std_weight"]
         self.transition_noise: bool = transition_noise
+        self.cost_particles: CostParticles = cost_particles
         self.feasibility_opinion: FeasibilityOpinion = feasibility_opinion
         self.feasibility_margin: float = settings["feasibility_margin"]
         self.gamma: float = settings["gamma"]
@@ -382,6 +389,12 @@ class BaseMPC(BaseAlgorithm):
         check_choice("constraint_mode", s["constraint_mode"], CONSTRAINT_MODES)
         check_choice("propagation", s["propagation"], PROPAGATIONS)
         check_choice("cost_aggregation", s["cost_aggregation"], COST_AGGREGATIONS)
+        check_choice("cost_particles", s["cost_particles"], COST_PARTICLES)
+        if s["cost_particles"] == "members" and s["propagation"] != "tsinf":
+            raise ValueError(
+                f"cost_particles='members' needs propagation='tsinf' (particles that keep their member), got "
+                f"{s['propagation']!r}; use propagation='tsinf' or cost_particles='sampled'."
+            )
         s["cost_quantile"], s["cost_std_weight"] = check_cost_aggregation(
             s["cost_aggregation"], s["cost_quantile"], s["cost_std_weight"]
         )
@@ -473,8 +486,8 @@ class BaseMPC(BaseAlgorithm):
             learn_cost=self._learn_cost, learn_reward=self._learn_reward,
             n_particles=self.n_particles, propagation=self.propagation, cost_aggregation=self.cost_aggregation,
             cost_quantile=self.cost_quantile, cost_std_weight=self.cost_std_weight,
-            transition_noise=self.transition_noise, gamma=self.gamma, init_std=self.init_std,
-            warm_start=self.warm_start,
+            transition_noise=self.transition_noise, cost_particles=self.cost_particles, gamma=self.gamma,
+            init_std=self.init_std, warm_start=self.warm_start,
             model_structure=self.model_structure,
         )
         kwargs.update(self.policy_kwargs)

@@ -26,7 +26,7 @@ from sb3_cdcem.common.models.structure import ModelStructure, StructuredDynamics
 from sb3_cdcem.common.planning.cem import CEMConfig, CEMInfo, cem_optimize
 from sb3_cdcem.common.planning.decoder import ActionDecoder, IdentityDecoder
 from sb3_cdcem.common.planning.rollout import check_cost_aggregation, model_rollout
-from sb3_cdcem.common.type_aliases import WARM_STARTS, TransitionFn
+from sb3_cdcem.common.type_aliases import COST_PARTICLES, WARM_STARTS, TransitionFn
 
 
 class MPCPolicy(BasePolicy):
@@ -61,6 +61,9 @@ class MPCPolicy(BasePolicy):
         probabilistic propagation); ``False`` propagates each particle on its member's predicted mean, so the
         particles differ only by member (the models' disagreement) and a pessimistic ``cost_aggregation`` is a
         worst case over members, not over noise draws
+    :param cost_particles: the particles the planned cost is read off: ``"sampled"`` (those of the return) or
+        ``"members"`` (one noise-free particle per elite member, under ``"tsinf"``: the cost is aggregated over the
+        members' mean paths while the return stays on the sampled particles)
     :param gamma: discount of the planned return
     :param init_std: initial std of the planner's Gaussian (in latent or action units)
     :param warm_start: ``"shift"`` the last plan by one step, ``"keep"`` it, or ``"none"``
@@ -101,6 +104,7 @@ class MPCPolicy(BasePolicy):
         cost_quantile: float = 0.9,
         cost_std_weight: float = 1.0,
         transition_noise: bool = True,
+        cost_particles: str = "sampled",
         gamma: float = 0.99,
         init_std: float = 0.5,
         warm_start: str = "shift",
@@ -127,6 +131,9 @@ class MPCPolicy(BasePolicy):
         if not isinstance(transition_noise, bool):
             raise TypeError(f"transition_noise must be True or False, got {transition_noise!r}.")
         self.transition_noise = transition_noise
+        if cost_particles not in COST_PARTICLES:
+            raise ValueError(f"Unknown cost_particles {cost_particles!r}; use one of {COST_PARTICLES}.")
+        self.cost_particles = cost_particles
         self.gamma = gamma
         self.init_std = init_std
         self.warm_start = warm_start
@@ -137,8 +144,8 @@ class MPCPolicy(BasePolicy):
             dynamics_lr=dynamics_lr, cost_lr=cost_lr, reward_lr=reward_lr,
             learn_cost=learn_cost, learn_reward=learn_reward, n_particles=n_particles, propagation=propagation,
             cost_aggregation=cost_aggregation, cost_quantile=cost_quantile, cost_std_weight=cost_std_weight,
-            transition_noise=transition_noise, gamma=gamma, init_std=init_std, warm_start=warm_start,
-            model_structure=model_structure,
+            transition_noise=transition_noise, cost_particles=cost_particles, gamma=gamma, init_std=init_std,
+            warm_start=warm_start, model_structure=model_structure,
         )
         obs_dim = int(np.prod(observation_space.shape))
         act_dim = int(np.prod(action_space.shape))
@@ -251,7 +258,7 @@ class MPCPolicy(BasePolicy):
             self.dynamics, obs, actions, self._reward, self._cost, gamma=self.gamma, n_particles=self.n_particles,
             propagation=self.propagation, cost_aggregation=self.cost_aggregation, cost_quantile=self.cost_quantile,
             cost_std_weight=self.cost_std_weight, generator=generator if generator is not None else self.generator(),
-            noise=noise, deterministic=not self.transition_noise,
+            noise=noise, deterministic=not self.transition_noise, cost_particles=self.cost_particles,
         )
 
     def plan(

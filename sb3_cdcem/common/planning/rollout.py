@@ -18,6 +18,12 @@ per-step costs along one particle) by ``cost_aggregation``:
 * ``"mean_std"``: ``mean_p C_p + cost_std_weight * std_p C_p`` (population std over the particles), a margin
   for the spread of the particles: under ``"tsinf"`` each particle keeps one ensemble member, so the spread
   measures the members' disagreement plus the transition noise.
+
+With ``cost_particles="members"`` (``"tsinf"`` only) the planned cost is read off ``E = n_elites`` extra particles
+instead, one per elite member, each propagated on its member's predicted mean (no transition noise): the
+aggregation is then over the members' mean paths, the models' disagreement alone, while the return is still the
+mean over the ``P`` sampled particles. The ``P + E`` particles advance in the same batched steps, each keeping its
+member (with ``P`` a multiple of ``E``: member-major blocks of ``P / E + 1``, the mean particle last in each).
 """
 
 from __future__ import annotations
@@ -26,7 +32,8 @@ import torch as th
 
 from sb3_cdcem.common.models.ensemble import ProbabilisticEnsemble
 from sb3_cdcem.common.models.structure import StructuredDynamics
-from sb3_cdcem.common.type_aliases import COST_AGGREGATIONS, PROPAGATIONS, TransitionFn
+from sb3_cdcem.common.models.training import rand_device
+from sb3_cdcem.common.type_aliases import COST_AGGREGATIONS, COST_PARTICLES, PROPAGATIONS, TransitionFn
 from sb3_cdcem.common.validation import check_float
 
 
@@ -92,6 +99,7 @@ def model_rollout(
     generator: th.Generator | None = None,
     deterministic: bool = False,
     noise: th.Tensor | None = None,
+    cost_particles: str = "sampled",
 ) -> tuple[th.Tensor, th.Tensor]:
     """Roll candidate action sequences through the ensemble and score them.
 
@@ -119,7 +127,10 @@ def model_rollout(
         random numbers across planner iterations): ``H x (P * B * N) x T`` in the particle layout, or
         ``H x P x 1 x T``, one draw per particle index shared by every action sequence (common random numbers
         across candidates too); ``T`` is ``dynamics.target_dim`` (``O`` for a delta model); drawn from
-        ``generator`` when None
+        ``generator`` when None; with ``cost_particles="members"`` it is the ``P`` sampled particles' noise (the
+        extra particles have none)
+    :param cost_particles: ``"sampled"`` (the cost is aggregated over the particles of the return) or ``"members"``
+        (over one noise-free particle per elite member; ``"tsinf"`` only): see the module docstring
     :return: planned return ``sum_t gamma^t r_t`` averaged over particles, ``B x N``; and planned cost
         ``sum_t c_t`` aggregated over particles by ``cost_aggregation``, ``B x N``
     """
@@ -136,6 +147,13 @@ def model_rollout(
     if propagation not in PROPAGATIONS:
         raise ValueError(f"Unknown propagation {propagation!r}; use one of {PROPAGATIONS}.")
     check_cost_aggregation(cost_aggregation, cost_quantile, cost_std_weight)
+    if cost_particles not in COST_PARTICLES:
+        raise ValueError(f"Unknown cost_particles {cost_particles!r}; use one of {COST_PARTICLES}.")
+    if cost_particles == "members" and propagation != "tsinf":
+        raise ValueError(
+            f"cost_particles='members' needs propagation='tsinf' (particles that keep their member), got "
+            f"{propagation!r}; use propagation='tsinf' or cost_particles='sampled'."
+        )
     n_el = dynamics.n_elites
     n_part = n_el if n_particles is None else int(n_particles)
     if n_part < 1:
@@ -152,19 +170,47 @@ def model_rollout(
     member_idx = None
     if propagation == "tsinf" and n_part % n_el != 0:
         member_idx = (th.arange(n_part, device=obs0.device) % n_el).repeat_interleave(bn)
+    n_sim = n_part
+    sampled_pos = mean_pos = None
+    if cost_particles == "members":
+        # P sampled particles and E = n_elites mean particles (one per member), simulated together. With P a multiple
+        # of E: member-major blocks of P / E + 1 (member e's sampled particles, then its mean particle), the fast
+        # path of the ensemble; otherwise the plain layout's members for the sampled ones and P + e for the means.
+        n_sim = n_part + n_el
+        arange = th.arange(n_sim, device=obs0.device)
+        if n_part % n_el == 0:
+            block = n_part // n_el + 1
+            is_mean = arange % block == block - 1
+            member_idx = None
+        else:
+            is_mean = arange >= n_part
+            member_idx = th.cat([th.arange(n_part, device=obs0.device) % n_el,
+                                 th.arange(n_el, device=obs0.device)]).repeat_interleave(bn)
+        sampled_pos, mean_pos = arange[~is_mean], arange[is_mean]
+        if noise is None and not deterministic:
+            noise = th.randn(horizon, m, t_dim, generator=generator, device=rand_device(generator, obs0.device))
+            noise = noise.to(obs0.device, obs0.dtype)
+        if noise is not None:  # the mean particles get none
+            per_particle = noise.reshape(horizon, n_part, -1, t_dim)  # H x P x (B*N or 1) x T
+            full = per_particle.new_zeros((horizon, n_sim) + per_particle.shape[2:])
+            full[:, sampled_pos] = per_particle
+            noise = full.reshape(horizon, -1, t_dim) if noise.ndim == 3 else full
+    m_sim = n_sim * bn
 
     folded = dynamics.fold_weights()  # once per rollout, not once per step
-    state = obs0.unsqueeze(1).expand(b, n, -1).reshape(1, bn, -1).expand(n_part, -1, -1).reshape(m, -1)
-    ret = obs0.new_zeros(n_part, b, n)
-    cost = obs0.new_zeros(n_part, b, n)
+    state = obs0.unsqueeze(1).expand(b, n, -1).reshape(1, bn, -1).expand(n_sim, -1, -1).reshape(m_sim, -1)
+    ret = obs0.new_zeros(n_sim, b, n)
+    cost = obs0.new_zeros(n_sim, b, n)
     discount = 1.0
     for t in range(horizon):
-        act = actions[:, :, t].reshape(1, bn, a_dim).expand(n_part, -1, -1).reshape(m, a_dim)
+        act = actions[:, :, t].reshape(1, bn, a_dim).expand(n_sim, -1, -1).reshape(m_sim, a_dim)
         next_state = dynamics.step(
             state, act, propagation, member_idx=member_idx, generator=generator, deterministic=deterministic,
             noise=None if noise is None else noise[t], folded=folded,
         )
-        ret = ret + discount * reward_fn(state, act, next_state).reshape(n_part, b, n)
-        cost = cost + cost_fn(state, act, next_state).reshape(n_part, b, n)
+        ret = ret + discount * reward_fn(state, act, next_state).reshape(n_sim, b, n)
+        cost = cost + cost_fn(state, act, next_state).reshape(n_sim, b, n)
         state, discount = next_state, discount * gamma
+    if sampled_pos is not None and mean_pos is not None:
+        ret, cost = ret[sampled_pos], cost[mean_pos]
     return ret.mean(dim=0), aggregate_cost(cost, cost_aggregation, cost_quantile, cost_std_weight)
