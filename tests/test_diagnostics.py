@@ -52,7 +52,7 @@ def test_building_model_check_runs() -> None:
 @pytest.mark.slow
 @pytest.mark.timeout(700)
 def test_building_planner_check_runs() -> None:
-    out = _run("building_planner_check.py", "--quick", "--offsets", "-3,0,3", "--variants", "trained,members",
+    out = _run("building_planner_check.py", "--quick", "--offsets=-3,0,3", "--variants", "trained,members",
                "--step", "60")
     offsets = _table_rows(out)
     assert [r[0] for r in offsets] == ["-3.0", "+0.0", "+3.0"]
