@@ -40,7 +40,7 @@ from sb3_cdcem.common.mpc.buffers import CostReplayBuffer
 from sb3_cdcem.common.mpc.env_functions import env_function, resolve_functions
 from sb3_cdcem.common.mpc.policies import MPCPolicy
 from sb3_cdcem.common.planning.cem import CEMConfig
-from sb3_cdcem.common.planning.rollout import check_cost_aggregation
+from sb3_cdcem.common.planning.rollout import check_cost_aggregation, check_cost_particles
 from sb3_cdcem.common.type_aliases import (
     CONSTRAINT_MODES,
     COST_AGGREGATIONS,
@@ -256,7 +256,7 @@ class BaseMPC(BaseAlgorithm):
             warm_start=warm_start, ensemble_size=ensemble_size, n_model_elites=n_model_elites,
             n_particles=n_particles, propagation=propagation, cost_aggregation=cost_aggregation,
             cost_quantile=cost_quantile, cost_std_weight=cost_std_weight, transition_noise=transition_noise,
-            cost_particles=cost_particles,            feasibility_opinion=feasibility_opinion,
+            cost_particles=cost_particles, feasibility_opinion=feasibility_opinion,
             feasibility_margin=feasibility_margin, gamma=gamma,
             buffer_size=buffer_size, learning_starts=learning_starts, update_interval=update_interval,
             dynamics_epochs=dynamics_epochs, dynamics_batch_size=dynamics_batch_size, dynamics_lr=dynamics_lr,
@@ -390,11 +390,7 @@ class BaseMPC(BaseAlgorithm):
         check_choice("propagation", s["propagation"], PROPAGATIONS)
         check_choice("cost_aggregation", s["cost_aggregation"], COST_AGGREGATIONS)
         check_choice("cost_particles", s["cost_particles"], COST_PARTICLES)
-        if s["cost_particles"] == "members" and s["propagation"] != "tsinf":
-            raise ValueError(
-                f"cost_particles='members' needs propagation='tsinf' (particles that keep their member), got "
-                f"{s['propagation']!r}; use propagation='tsinf' or cost_particles='sampled'."
-            )
+        check_cost_particles(s["cost_particles"], s["propagation"])
         s["cost_quantile"], s["cost_std_weight"] = check_cost_aggregation(
             s["cost_aggregation"], s["cost_quantile"], s["cost_std_weight"]
         )

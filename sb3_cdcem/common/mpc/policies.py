@@ -25,8 +25,9 @@ from sb3_cdcem.common.models.ensemble import ProbabilisticEnsemble
 from sb3_cdcem.common.models.structure import ModelStructure, StructuredDynamics
 from sb3_cdcem.common.planning.cem import CEMConfig, CEMInfo, cem_optimize
 from sb3_cdcem.common.planning.decoder import ActionDecoder, IdentityDecoder
-from sb3_cdcem.common.planning.rollout import check_cost_aggregation, model_rollout
-from sb3_cdcem.common.type_aliases import COST_PARTICLES, WARM_STARTS, TransitionFn
+from sb3_cdcem.common.planning.rollout import check_cost_aggregation, check_cost_particles, model_rollout
+from sb3_cdcem.common.type_aliases import WARM_STARTS, TransitionFn
+from sb3_cdcem.common.validation import check_bool
 
 
 class MPCPolicy(BasePolicy):
@@ -128,11 +129,8 @@ class MPCPolicy(BasePolicy):
         self.cost_aggregation = cost_aggregation
         self.cost_quantile, self.cost_std_weight = check_cost_aggregation(cost_aggregation, cost_quantile,
                                                                           cost_std_weight)
-        if not isinstance(transition_noise, bool):
-            raise TypeError(f"transition_noise must be True or False, got {transition_noise!r}.")
-        self.transition_noise = transition_noise
-        if cost_particles not in COST_PARTICLES:
-            raise ValueError(f"Unknown cost_particles {cost_particles!r}; use one of {COST_PARTICLES}.")
+        self.transition_noise = check_bool("transition_noise", transition_noise)
+        check_cost_particles(cost_particles, propagation)
         self.cost_particles = cost_particles
         self.gamma = gamma
         self.init_std = init_std

@@ -54,6 +54,21 @@ def check_cost_aggregation(cost_aggregation: str, cost_quantile: float, cost_std
     return q, beta
 
 
+def check_cost_particles(cost_particles: str, propagation: str) -> None:
+    """Raise a ``ValueError`` naming a wrong ``cost_particles`` setting (or one its ``propagation`` cannot serve).
+
+    :param cost_particles: one of ``COST_PARTICLES``
+    :param propagation: the rollouts' propagation; ``"members"`` needs ``"tsinf"``
+    """
+    if cost_particles not in COST_PARTICLES:
+        raise ValueError(f"Unknown cost_particles {cost_particles!r}; use one of {COST_PARTICLES}.")
+    if cost_particles == "members" and propagation != "tsinf":
+        raise ValueError(
+            f"cost_particles='members' needs propagation='tsinf' (particles that keep their member), got "
+            f"{propagation!r}; use propagation='tsinf' or cost_particles='sampled'."
+        )
+
+
 def aggregate_cost(
     particle_costs: th.Tensor,
     cost_aggregation: str = "mean",
@@ -147,13 +162,7 @@ def model_rollout(
     if propagation not in PROPAGATIONS:
         raise ValueError(f"Unknown propagation {propagation!r}; use one of {PROPAGATIONS}.")
     check_cost_aggregation(cost_aggregation, cost_quantile, cost_std_weight)
-    if cost_particles not in COST_PARTICLES:
-        raise ValueError(f"Unknown cost_particles {cost_particles!r}; use one of {COST_PARTICLES}.")
-    if cost_particles == "members" and propagation != "tsinf":
-        raise ValueError(
-            f"cost_particles='members' needs propagation='tsinf' (particles that keep their member), got "
-            f"{propagation!r}; use propagation='tsinf' or cost_particles='sampled'."
-        )
+    check_cost_particles(cost_particles, propagation)
     n_el = dynamics.n_elites
     n_part = n_el if n_particles is None else int(n_particles)
     if n_part < 1:
